@@ -1,0 +1,70 @@
+"""Control steps per second of the full bilateral pair: both arms, observers, 4ch law, physics.
+
+Run: python benchmarks/control_loop.py [--seconds 10] [--repeats 3]
+Prints steps/s and the real-time factor (simulated seconds per wall second) for the whole loop,
+and, measured in the same run, for the physics alone (the floor the loop cannot beat).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import time
+
+import mujoco
+import numpy as np
+
+from vfil.rig import Rig, RigConfig
+from vfil.robot.sim import SimConfig
+from vfil.teleop.scripted import READY_POSE_RAD
+
+
+def _loop(rig: Rig, steps: int) -> float:
+    sim = rig.sim
+    hand = np.array([0.2, 0.0, 0.1, 0.0, 0.0, 0.0, 0.0])
+    start = time.perf_counter()
+    for k in range(steps):
+        if k % 250 == 0:  # the operator changes its push every 0.5 s
+            sim.apply_joint_torques(sim.leader, hand * np.sin(k * 0.004))
+        rig.bilateral_step()
+    return time.perf_counter() - start
+
+
+def _physics_only(rig: Rig, steps: int) -> float:
+    m, d, n = rig.sim.model, rig.sim.data, rig.sim.config.substeps
+    start = time.perf_counter()
+    for _ in range(steps):
+        mujoco.mj_step(m, d, nstep=n)
+    return time.perf_counter() - start
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seconds", type=float, default=10.0, help="simulated s per repeat")
+    parser.add_argument("--repeats", type=int, default=3)
+    args = parser.parse_args()
+    rig = Rig(RigConfig(sim=SimConfig(initial_angles_rad=READY_POSE_RAD)))
+    period = rig.sim.control_period_s
+    steps = round(args.seconds / period)
+    _loop(rig, 500)  # warm up
+    loop = min(_loop(rig, steps) for _ in range(args.repeats))
+    physics = min(_physics_only(rig, steps) for _ in range(args.repeats))
+    print(
+        f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores; "
+        f"mujoco {mujoco.__version__}, numpy {np.__version__}"
+    )
+    print(
+        f"control period {period * 1e3:.1f} ms, physics {rig.sim.config.substeps} substeps; "
+        f"best of {args.repeats} x {steps} steps"
+    )
+    print(f"{'':24s}{'steps/s':>10s}{'us/step':>10s}{'x real time':>13s}")
+    for name, wall in (("bilateral loop", loop), ("physics alone", physics)):
+        print(
+            f"{name:24s}{steps / wall:10.0f}{wall / steps * 1e6:10.1f}{steps * period / wall:13.1f}"
+        )
+    print(f"loop / physics time ratio: {loop / physics:.2f}")
+
+
+if __name__ == "__main__":
+    main()

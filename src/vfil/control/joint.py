@@ -1,0 +1,209 @@
+"""Acceleration-based joint control with a disturbance observer and a reaction force observer.
+
+Per joint (the paper's Fig. "controller"), vectorised over joints and over arms (arrays of shape
+(rows, n_joints)):
+
+* velocity by pseudo-differentiation, ω = g_v·s/(s + g_v)·θ;
+* DOB: τ̂_dis = g/(s + g)·(τ_ref + g·J_n·ω) − g·J_n·ω, the total disturbance (load, gravity,
+  friction, inertia error);
+* RFOB: τ̂_res = g_r/(s + g_r)·(τ_ref + g_r·J_n·ω − τ_g(θ) − τ_fric(ω)) − g_r·J_n·ω, the
+  disturbance minus modelled gravity and friction: the torque the joint exerts on its
+  surroundings (operator or environment), i.e. minus the external torque applied to it;
+* τ_ref = J_n·θ̈_ref + τ̂_dis, saturated at the servo limit (the observers see the saturated
+  value, so they do not wind up).
+
+Each first-order filter is discretised exactly for a zero-order-held input: x ← α·x + (1−α)·u
+with α = exp(−g·T). The module knows nothing about simulators: angles come in, torques go out.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+GravityFn = Callable[[np.ndarray], np.ndarray]
+
+
+def _per_joint(name: str, values: tuple[float, ...], n: int, positive: bool = False) -> None:
+    if len(values) != n:
+        raise ValueError(f"JointGains.{name}: expected {n} values, got {len(values)}")
+    for v in values:
+        if not math.isfinite(v) or v < 0 or (positive and v == 0):
+            allowed = "> 0" if positive else ">= 0"
+            raise ValueError(
+                f"JointGains.{name}: value {v!r} not allowed (must be finite, {allowed})"
+            )
+
+
+@dataclass(frozen=True)
+class JointGains:
+    """Gains and nominal model of the joint controllers, one value per joint (SI units).
+
+    ``kp`` (1/s²), ``kd`` (1/s) and ``kf`` (dimensionless) are the 4-channel gains; the
+    ``*_cutoff_rad_s`` are the observers' and pseudo-derivative's cutoffs g (rad/s).
+    """
+
+    nominal_inertia: tuple[float, ...]
+    kp: tuple[float, ...]
+    kd: tuple[float, ...]
+    kf: tuple[float, ...]
+    dob_cutoff_rad_s: tuple[float, ...]
+    rfob_cutoff_rad_s: tuple[float, ...]
+    velocity_cutoff_rad_s: tuple[float, ...]
+    torque_limit_nm: tuple[float, ...]
+    viscous_friction: tuple[float, ...]
+    coulomb_friction_nm: tuple[float, ...]
+    coulomb_velocity_scale_rad_s: float = 0.02
+
+    def __post_init__(self) -> None:
+        n = len(self.nominal_inertia)
+        for name in (
+            "nominal_inertia",
+            "dob_cutoff_rad_s",
+            "rfob_cutoff_rad_s",
+            "velocity_cutoff_rad_s",
+            "torque_limit_nm",
+        ):
+            _per_joint(name, getattr(self, name), n, positive=True)
+        for name in ("kp", "kd", "kf", "viscous_friction", "coulomb_friction_nm"):
+            _per_joint(name, getattr(self, name), n)
+        if not self.coulomb_velocity_scale_rad_s > 0:
+            raise ValueError("JointGains.coulomb_velocity_scale_rad_s must be > 0")
+
+    @property
+    def n_joints(self) -> int:
+        """Number of joints these gains describe."""
+        return len(self.nominal_inertia)
+
+
+@dataclass(frozen=True)
+class JointState:
+    """What one side of a bilateral pair tells the other: angle (rad), velocity (rad/s),
+    reaction torque (N·m); arrays of shape (n_joints,) or (rows, n_joints)."""
+
+    theta: np.ndarray
+    omega: np.ndarray
+    tau: np.ndarray
+
+
+class JointController:
+    """Observers plus the acceleration-based torque law for ``rows`` arms at once."""
+
+    def __init__(
+        self,
+        gains: JointGains,
+        control_period_s: float,
+        gravity: GravityFn,
+        rows: int = 1,
+    ) -> None:
+        if not (control_period_s > 0 and math.isfinite(control_period_s)):
+            raise ValueError(f"control_period_s={control_period_s!r}: must be finite and > 0")
+        self.gains = gains
+        self.control_period_s = control_period_s
+        self.rows = rows
+        self._gravity = gravity
+        shape = (rows, gains.n_joints)
+        g = np.asarray(gains.dob_cutoff_rad_s)
+        gr = np.asarray(gains.rfob_cutoff_rad_s)
+        gv = np.asarray(gains.velocity_cutoff_rad_s)
+        self._J = np.asarray(gains.nominal_inertia, dtype=float)
+        self._a_v = np.exp(-gv * control_period_s)
+        self._b_v = (1.0 - self._a_v) / control_period_s
+        # The DOB (row 0) and the RFOB (row 1) are one stacked pair of first-order filters.
+        self._obs_gain = np.stack([g * self._J, gr * self._J])[:, None, :]
+        self._obs_blend = 1.0 - np.exp(-np.stack([g, gr]) * control_period_s)[:, None, :]
+        self._half_kp = 0.5 * np.asarray(gains.kp)
+        self._half_kd = 0.5 * np.asarray(gains.kd)
+        self._half_kf_over_J = 0.5 * np.asarray(gains.kf) / self._J
+        self._limit = np.asarray(gains.torque_limit_nm, dtype=float)
+        self._viscous = np.asarray(gains.viscous_friction)
+        self._coulomb = np.asarray(gains.coulomb_friction_nm)
+        self._inv_vscale = 1.0 / gains.coulomb_velocity_scale_rad_s
+        self.theta = np.zeros(shape)
+        self.omega = np.zeros(shape)
+        self.tau_ref = np.zeros(shape)
+        self._filters = np.zeros((2, *shape))
+        self._estimates = np.zeros((2, *shape))
+        self.tau_dis = self._estimates[0]  # views: updated in place by observe()
+        self.tau_res = self._estimates[1]
+        self._gain_omega = np.zeros((2, *shape))
+        self._inputs = np.zeros((2, *shape))
+        self._tmp = np.zeros(shape)
+        self._initialised = False
+
+    def reset(self, theta_rad: np.ndarray | None = None) -> None:
+        """Forgets all filter states; the next observation initialises them."""
+        for arr in (self.omega, self.tau_ref, self._filters, self._estimates):
+            arr.fill(0.0)
+        self._initialised = False
+        if theta_rad is not None:
+            self._initialise(np.asarray(theta_rad, dtype=float).reshape(self.theta.shape))
+
+    def _initialise(self, theta: np.ndarray) -> None:
+        # Start the observers at the static gravity load so nothing jumps at t = 0.
+        self.theta[:] = theta
+        gravity = self._gravity(theta)
+        self._filters[0] = gravity
+        self._estimates[0] = gravity
+        self.tau_ref[:] = gravity
+        self._initialised = True
+
+    def observe(self, theta_rad: np.ndarray) -> JointState:
+        """Updates velocity and both observers from new encoder angles (rad); returns the state."""
+        theta = np.asarray(theta_rad, dtype=float).reshape(self.theta.shape)
+        if not self._initialised:
+            self._initialise(theta)
+        omega, tmp = self.omega, self._tmp
+        # Pseudo-derivative: ω ← a·ω + (1−a)/T·Δθ.
+        np.subtract(theta, self.theta, out=tmp)
+        tmp *= self._b_v
+        omega *= self._a_v
+        omega += tmp
+        self.theta[:] = theta
+        # Filter inputs: τ_ref + g·J_n·ω for the DOB; minus modelled gravity and friction for
+        # the RFOB. τ_ref is the (saturated) torque applied over the last period.
+        gain_omega = np.multiply(self._obs_gain, omega, out=self._gain_omega)
+        inputs = np.add(gain_omega, self.tau_ref, out=self._inputs)
+        model = self._gravity(theta)
+        model += self._viscous * omega
+        model += self._coulomb * np.tanh(omega * self._inv_vscale)
+        inputs[1] -= model
+        # x ← α·x + (1−α)·u, then τ̂ = x − g·J_n·ω.
+        inputs -= self._filters
+        inputs *= self._obs_blend
+        self._filters += inputs
+        np.subtract(self._filters, gain_omega, out=self._estimates)
+        return JointState(self.theta, self.omega, self.tau_res)
+
+    def command(self, acceleration_ref: np.ndarray) -> np.ndarray:
+        """τ_ref = J_n·θ̈_ref + τ̂_dis, saturated at the servo limit (N·m); remembered for the DOB."""
+        tau = self._J * acceleration_ref
+        tau += self.tau_dis
+        np.clip(tau, -self._limit, self._limit, out=tau)
+        self.tau_ref[:] = tau
+        return tau
+
+    def four_channel(self, reference: JointState) -> np.ndarray:
+        """4-channel law toward ``reference`` (the other side's state); returns θ̈_ref (rad/s²).
+
+        θ̈_ref = ½·Kp·(θ_ref − θ) + ½·Kd·(ω_ref − ω) − ½·(Kf/J_n)·(τ_ref + τ̂_res): position
+        synchronisation and action–reaction, the same law on the leader and the follower.
+        """
+        acc = self._half_kp * (reference.theta - self.theta)
+        acc += self._half_kd * (reference.omega - self.omega)
+        acc -= self._half_kf_over_J * (reference.tau + self.tau_res)
+        return acc
+
+    def position_control(
+        self, theta_ref: np.ndarray, omega_ref: np.ndarray | None = None
+    ) -> np.ndarray:
+        """Plain PD acceleration toward a position (rad) and velocity (rad/s): θ̈_ref (rad/s²)."""
+        acc = 2.0 * self._half_kp * (theta_ref - self.theta)
+        if omega_ref is None:
+            acc -= 2.0 * self._half_kd * self.omega
+        else:
+            acc += 2.0 * self._half_kd * (omega_ref - self.omega)
+        return acc

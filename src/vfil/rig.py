@@ -1,0 +1,105 @@
+"""The assembled rig: the simulated arm pair, its nominal model and the tuned controller gains.
+
+This is where robot (the arms) and control (the law) meet; teleoperation, the runtime and the
+evaluation build their loops from it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from vfil.control.bilateral import BilateralController, FollowerController
+from vfil.control.joint import JointGains
+from vfil.robot.crane_x7 import ArmParameters
+from vfil.robot.dynamics import GravityModel
+from vfil.robot.sim import BilateralSim, SimConfig
+
+#: Gains tuned for the simulated arm (order j1 j2 j4 j5 j6 j7 gripper); see docs/control.md.
+#: Start: RT's public bilateral code (reference §4.2): J_n 0.0123 0.113 0.04 0.0057 0.0066
+#: 0.0063 0.0069, Kp 256 196 144 289 324 144 324, Kd 40 28 24 34 36 24 36,
+#: Kf 0.7 0.7 1 0.8 1 0.8 1, g 15–20 rad/s. Our simulated encoder and current path are cleaner
+#: than the real servos', so the bandwidths go up; J_n of j1, j2, j4 is the total inertia at the
+#: wiping pose (the public J_n of j1 is the arm-folded value, 5x too small when reaching out).
+NOMINAL_INERTIA = (0.05, 0.10, 0.037, 0.0059, 0.0066, 0.0063, 0.0069)
+KP = (900.0,) * 7
+KD = (60.0,) * 7
+KF = (1.0,) * 7
+DOB_CUTOFF = (40.0,) * 7
+RFOB_CUTOFF = (40.0,) * 7
+VELOCITY_CUTOFF = (60.0,) * 7
+
+
+@dataclass(frozen=True)
+class ControlConfig:
+    """Controller gains (per joint, order of CONTROLLED_JOINTS) and the gravity model's error."""
+
+    kp: tuple[float, ...] = KP
+    kd: tuple[float, ...] = KD
+    kf: tuple[float, ...] = KF
+    dob_cutoff_rad_s: tuple[float, ...] = DOB_CUTOFF
+    rfob_cutoff_rad_s: tuple[float, ...] = RFOB_CUTOFF
+    velocity_cutoff_rad_s: tuple[float, ...] = VELOCITY_CUTOFF
+    gravity_mass_scale: float = 1.0
+    nominal_inertia: tuple[float, ...] | None = NOMINAL_INERTIA
+
+    def gains(self, arm: ArmParameters) -> JointGains:
+        """JointGains for an arm: our gains plus the arm's nominal inertia, friction and limits."""
+        return JointGains(
+            nominal_inertia=self.nominal_inertia or arm.nominal_inertia,
+            kp=self.kp,
+            kd=self.kd,
+            kf=self.kf,
+            dob_cutoff_rad_s=self.dob_cutoff_rad_s,
+            rfob_cutoff_rad_s=self.rfob_cutoff_rad_s,
+            velocity_cutoff_rad_s=self.velocity_cutoff_rad_s,
+            torque_limit_nm=tuple(float(v) for v in arm.torque_limits_nm),
+            viscous_friction=arm.viscous_friction,
+            coulomb_friction_nm=arm.coulomb_friction_nm,
+        )
+
+
+@dataclass(frozen=True)
+class RigConfig:
+    """Simulator plus controller settings."""
+
+    sim: SimConfig = field(default_factory=SimConfig)
+    control: ControlConfig = field(default_factory=ControlConfig)
+
+    def with_seed(self, seed: int) -> RigConfig:
+        """The same rig with another seed."""
+        return replace(self, sim=replace(self.sim, seed=seed))
+
+
+class Rig:
+    """A simulated leader–follower pair with its bilateral controller, ready to step."""
+
+    def __init__(self, config: RigConfig | None = None) -> None:
+        self.config = config or RigConfig()
+        self.sim = BilateralSim(self.config.sim)
+        self.gravity = GravityModel(
+            self.config.sim.arm, self.config.control.gravity_mass_scale, rows=2
+        )
+        self.gains = self.config.control.gains(self.config.sim.arm)
+        self.bilateral = BilateralController(self.gains, self.sim.control_period_s, self.gravity)
+        self.bilateral.reset(
+            self.sim.leader.read_joint_angles(), self.sim.follower.read_joint_angles()
+        )
+
+    def follower_controller(self) -> FollowerController:
+        """A follower-only controller (for autonomous operation) started at the present angles."""
+        ctrl = FollowerController(self.gains, self.sim.control_period_s, self.gravity)
+        ctrl.reset(self.sim.follower.read_joint_angles())
+        return ctrl
+
+    def bilateral_step(self) -> tuple[np.ndarray, np.ndarray]:
+        """One 4-channel period: read encoders, control, command, advance the world."""
+        sim = self.sim
+        tau_l, tau_f = self.bilateral.step(
+            sim.leader.read_joint_angles(), sim.follower.read_joint_angles()
+        )
+        sim.leader.command_joint_torques(tau_l)
+        sim.follower.command_joint_torques(tau_f)
+        sim.step()
+        return tau_l, tau_f

@@ -1,0 +1,67 @@
+"""Nominal arm dynamics for the observers: gravity torque from the published parameter table.
+
+The reaction force observer subtracts modelled gravity and friction from the disturbance. A lab
+would identify these on its arm; here they come from the same parameter table the simulator is
+built from (optionally with a mass error, to mimic an imperfect identification).
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from vfil.robot.crane_x7 import CONTROLLED_JOINTS, N_CONTROLLED, ArmParameters
+from vfil.robot.scene import single_arm_mjcf
+
+
+class GravityModel:
+    """Gravity-holding torque (N·m) of the controlled joints as a function of their angles (rad).
+
+    ``rows`` copies of the arm are evaluated in one pass, so a bilateral pair costs one call.
+    """
+
+    def __init__(
+        self, arm: ArmParameters | None = None, mass_scale: float = 1.0, rows: int = 2
+    ) -> None:
+        arm = arm or ArmParameters()
+        if rows < 1:
+            raise ValueError(f"GravityModel rows={rows}: must be >= 1")
+        self.rows = rows
+        self._model = mujoco.MjModel.from_xml_string(single_arm_mjcf(arm, copies=rows))
+        if mass_scale != 1.0:
+            self._model.body_mass[:] *= mass_scale
+        self._data = mujoco.MjData(self._model)
+        m = self._model
+        prefixes = [""] if rows == 1 else [f"arm{i}_" for i in range(rows)]
+
+        def qpos(name: str) -> int:
+            return int(m.jnt_qposadr[m.joint(name).id])
+
+        def dof(name: str) -> int:
+            return int(m.jnt_dofadr[m.joint(name).id])
+
+        self._qadr = np.array([[qpos(p + j) for j in CONTROLLED_JOINTS] for p in prefixes])
+        self._dofadr = np.array([[dof(p + j) for j in CONTROLLED_JOINTS] for p in prefixes])
+        self._finger_b_q = np.array([qpos(p + "finger_b") for p in prefixes])
+        self._finger_b_dof = np.array([dof(p + "finger_b") for p in prefixes])
+        self._bias = np.zeros(m.nv)
+
+    def __call__(self, theta_rad: np.ndarray) -> np.ndarray:
+        """Gravity torques for angles of shape (7,) or (k, 7) with k <= rows (N·m).
+
+        The load of the passive finger b is added to the gripper, as the mimic coupling does.
+        """
+        theta = np.asarray(theta_rad, dtype=float)
+        rows = theta.reshape(-1, N_CONTROLLED)
+        k = rows.shape[0]
+        if k > self.rows:
+            raise ValueError(f"GravityModel built for {self.rows} arm(s), got {k}")
+        m, d = self._model, self._data
+        d.qpos[self._qadr[:k]] = rows
+        d.qpos[self._finger_b_q[:k]] = rows[:, -1]
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_comPos(m, d)
+        mujoco.mj_rne(m, d, 0, self._bias)
+        out = self._bias[self._dofadr[:k]]
+        out[:, -1] += self._bias[self._finger_b_dof[:k]]
+        return out.reshape(theta.shape)

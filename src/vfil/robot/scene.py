@@ -1,0 +1,168 @@
+"""The simulated world: a leader arm in free space, a follower arm facing the whiteboard scene.
+
+Both arms live in one MuJoCo model so one physics call advances the pair. The leader's geoms
+collide with nothing (it moves in free space, as on the operator's side); the follower's geoms
+collide with the board and the eraser, not with each other.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from vfil.robot.crane_x7 import (
+    CONTROLLED_JOINTS,
+    ArmGeometry,
+    ArmParameters,
+    arm_actuators,
+    arm_equalities,
+    arm_mjcf_body,
+)
+
+LEADER_PREFIX = "leader_"
+FOLLOWER_PREFIX = "follower_"
+
+
+@dataclass(frozen=True)
+class SceneConfig:
+    """The wiping scene (m, kg): a horizontal whiteboard whose surface height is a parameter."""
+
+    board_height_m: float = 0.10
+    board_center_xy_m: tuple[float, float] = (0.28, 0.0)
+    board_size_xy_m: tuple[float, float] = (0.30, 0.50)
+    board_friction: float = 0.35
+    eraser_size_m: tuple[float, float, float] = (0.030, 0.060, 0.045)
+    eraser_start_xy_m: tuple[float, float] = (0.28, 0.0)
+    eraser_yaw_rad: float = 0.0
+    eraser_mass_kg: float = 0.040
+    eraser_friction: float = 0.35
+    finger_friction: float = 1.2
+    include_board: bool = True
+    leader_base_m: tuple[float, float, float] = (0.0, 1.0, 0.0)
+    follower_base_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    def __post_init__(self) -> None:
+        if not (0.0 < self.board_height_m < 0.40):
+            raise ValueError(
+                f"SceneConfig.board_height_m={self.board_height_m!r}: must lie in (0, 0.4) m"
+            )
+        for name in ("board_friction", "eraser_friction", "finger_friction", "eraser_mass_kg"):
+            value = getattr(self, name)
+            if not (value > 0 and math.isfinite(value)):
+                raise ValueError(f"SceneConfig.{name}={value!r}: must be finite and > 0")
+
+    @property
+    def eraser_start_pos_m(self) -> np.ndarray:
+        """Eraser centre at rest on the board (m)."""
+        x, y = self.eraser_start_xy_m
+        return np.array([x, y, self.board_height_m + self.eraser_size_m[2] / 2])
+
+
+@dataclass(frozen=True)
+class PhysicsConfig:
+    """MuJoCo integration settings; the physics step must divide the control period."""
+
+    timestep_s: float = 0.001
+    integrator: str = "implicitfast"
+    contact_solref: tuple[float, float] = (0.004, 1.0)
+    extra: dict[str, str] = field(default_factory=dict)
+
+
+def world_mjcf(
+    arm: ArmParameters,
+    scene: SceneConfig,
+    physics: PhysicsConfig,
+    armature: np.ndarray,
+) -> str:
+    """The whole world as an MJCF string."""
+    leader = arm_mjcf_body(
+        LEADER_PREFIX,
+        scene.leader_base_m,
+        arm,
+        armature,
+        ArmGeometry(contype=0, conaffinity=0, rgba=(0.6, 0.7, 0.9, 1)),
+    )
+    follower = arm_mjcf_body(
+        FOLLOWER_PREFIX,
+        scene.follower_base_m,
+        arm,
+        armature,
+        ArmGeometry(contype=1, conaffinity=0, finger_friction=(scene.finger_friction, 0.01, 0.001)),
+    )
+    h = scene.board_height_m
+    bx, by = scene.board_center_xy_m
+    sx, sy = scene.board_size_xy_m
+    ex, ey, ez = scene.eraser_size_m
+    epos = scene.eraser_start_pos_m
+    solref = f"{physics.contact_solref[0]:.6g} {physics.contact_solref[1]:.6g}"
+    half_yaw = scene.eraser_yaw_rad / 2
+    equat = f"{math.cos(half_yaw):.9g} 0 0 {math.sin(half_yaw):.9g}"
+    board = ""
+    if scene.include_board:
+        board = (
+            f'<body name="board" pos="{bx:.6g} {by:.6g} {h / 2:.6g}">'
+            f'<geom name="board" type="box" size="{sx / 2:.6g} {sy / 2:.6g} {h / 2:.6g}" '
+            f'contype="0" conaffinity="1" friction="{scene.board_friction:.6g} 0.005 0.0001" '
+            f'solref="{solref}" rgba="0.95 0.95 0.97 1"/></body>'
+            f'<body name="eraser" pos="{epos[0]:.6g} {epos[1]:.6g} {epos[2]:.6g}" quat="{equat}">'
+            f'<freejoint name="eraser_free"/>'
+            f'<geom name="eraser" type="box" size="{ex / 2:.6g} {ey / 2:.6g} {ez / 2:.6g}" '
+            f'mass="{scene.eraser_mass_kg:.6g}" contype="1" conaffinity="1" '
+            f'friction="{scene.eraser_friction:.6g} 0.005 0.0001" solref="{solref}" '
+            f'condim="4" rgba="0.2 0.3 0.8 1"/></body>'
+        )
+    return f"""<mujoco model="vfil_crane_x7_pair">
+  <compiler angle="radian" inertiafromgeom="auto" autolimits="true"/>
+  <option timestep="{physics.timestep_s:.9g}" integrator="{physics.integrator}" cone="elliptic"
+          impratio="10" gravity="0 0 -9.81"/>
+  <worldbody>
+    <geom name="floor" type="plane" size="2 2 0.1" contype="0" conaffinity="1" rgba=".4 .4 .4 1"/>
+    {leader}
+    {follower}
+    {board}
+  </worldbody>
+  <equality>
+    {arm_equalities(LEADER_PREFIX, arm)}
+    {arm_equalities(FOLLOWER_PREFIX, arm)}
+  </equality>
+  <actuator>
+    {arm_actuators(LEADER_PREFIX, arm)}
+    {arm_actuators(FOLLOWER_PREFIX, arm)}
+  </actuator>
+</mujoco>"""
+
+
+def single_arm_mjcf(arm: ArmParameters, armature: np.ndarray | None = None, copies: int = 1) -> str:
+    """Arms alone with no scene (names prefixed ``arm{i}_`` when ``copies`` > 1): for
+    identification and nominal models, several copies so one call serves several arms."""
+    prefixes = [""] if copies == 1 else [f"arm{i}_" for i in range(copies)]
+    bodies = "".join(
+        arm_mjcf_body(p, (0.0, 2.0 * i, 0.0), arm, armature) for i, p in enumerate(prefixes)
+    )
+    equalities = "".join(arm_equalities(p, arm) for p in prefixes)
+    return f"""<mujoco model="crane_x7">
+  <compiler angle="radian" inertiafromgeom="auto" autolimits="true"/>
+  <option timestep="0.001" gravity="0 0 -9.81"/>
+  <worldbody>{bodies}</worldbody>
+  <equality>{equalities}</equality>
+</mujoco>"""
+
+
+def link_inertia_at_zero_pose(arm: ArmParameters) -> np.ndarray:
+    """Inertia of the links about each controlled joint's axis at the zero pose (kg·m²)."""
+    model = mujoco.MjModel.from_xml_string(single_arm_mjcf(arm, np.zeros(len(CONTROLLED_JOINTS))))
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    full = np.zeros((model.nv, model.nv))
+    mujoco.mj_fullM(model, data, full)
+    dofs = [model.jnt_dofadr[model.joint(j).id] for j in CONTROLLED_JOINTS]
+    return np.array([full[d, d] for d in dofs])
+
+
+def armature_for(arm: ArmParameters) -> np.ndarray:
+    """Armature (kg·m²) that brings each joint's zero-pose inertia up to its nominal J_n."""
+    links = link_inertia_at_zero_pose(arm)
+    return np.maximum(np.asarray(arm.nominal_inertia) - links, np.asarray(arm.min_armature))
