@@ -69,6 +69,59 @@ def _cmd_bilateral_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_collect(args: argparse.Namespace) -> int:
+    from vfil.teleop.collect import CollectionPlan, collect_to_directory, parse_list
+
+    plan = CollectionPlan(
+        frequencies_hz=parse_list(args.frequencies, "frequencies"),
+        heights_m=parse_list(args.heights_cm, "heights-cm", scale=0.01),
+        repeats=args.repeats,
+        seed=args.seed,
+    )
+    n = len(plan.specs())
+    print(f"collecting {n} demonstrations (seed {plan.seed}) into {args.out} ...", file=sys.stderr)
+    episodes, elapsed = collect_to_directory(
+        args.out, plan, workers=args.workers, show_progress=not args.quiet
+    )
+    print(f"wrote {len(episodes)} episodes to {args.out} in {elapsed:.1f} s")
+    return 0
+
+
+def _summaries(directory: str) -> list:
+    from vfil.data import open_dataset
+    from vfil.teleop.report import summarize
+
+    index = open_dataset(directory)
+    return [summarize(i, index.load(i)) for i in range(len(index))]
+
+
+def _cmd_inspect(args: argparse.Namespace) -> int:
+    from vfil.teleop.report import summaries_table, summary_dicts
+
+    rows = _summaries(args.directory)
+    if args.json:
+        print(json.dumps(summary_dicts(rows), indent=2))
+    else:
+        print(summaries_table(rows))
+    return 0
+
+
+def _cmd_plot_demos(args: argparse.Namespace) -> int:
+    from vfil.data import open_dataset
+    from vfil.teleop.report import plot_episode, plot_frequencies, summarize
+
+    index = open_dataset(args.directory)
+    if not 0 <= args.episode < len(index):
+        raise ValueError(f"--episode {args.episode}: the dataset has {len(index)} episodes")
+    out = Path(args.out or args.directory)
+    rows = [summarize(i, index.load(i)) for i in range(len(index))]
+    one = plot_episode(index.load(args.episode), out / f"demo_{args.episode:03d}.png")
+    freq = plot_frequencies(rows, out / "demo_frequencies.png")
+    print(one)
+    print(freq)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every subcommand."""
     parser = argparse.ArgumentParser(
@@ -96,6 +149,50 @@ def build_parser() -> argparse.ArgumentParser:
         help="board surface height in cm (default 10)",
     )
     demo.set_defaults(func=_cmd_bilateral_demo)
+
+    col = sub.add_parser(
+        "collect",
+        help="teleoperate the paper's 18 demonstrations with the operator model",
+        description="Runs the operator model through 4-channel bilateral control: by default 3 "
+        "demonstrations at each of 0.4, 0.6, 0.8 Hz and each of 10 and 15 cm (18 in all), "
+        "40 s each, in parallel over the cores, and writes a validated dataset directory.",
+    )
+    col.add_argument("--out", required=True, help="dataset directory (replaced atomically)")
+    col.add_argument(
+        "--frequencies",
+        default="0.4,0.6,0.8",
+        help="comma-separated wiping frequencies in Hz (default 0.4,0.6,0.8)",
+    )
+    col.add_argument(
+        "--heights-cm", default="10,15", help="comma-separated board heights in cm (default 10,15)"
+    )
+    col.add_argument("--repeats", type=int, default=3, help="demonstrations per pair (default 3)")
+    col.add_argument("--seed", type=int, default=0, help="base seed of the whole set (default 0)")
+    col.add_argument(
+        "--workers", type=int, default=None, help="parallel processes (default: one per core)"
+    )
+    col.add_argument("--quiet", action="store_true", help="no progress bar")
+    col.set_defaults(func=_cmd_collect)
+
+    ins = sub.add_parser(
+        "inspect",
+        help="table of a dataset's episodes: label, height, samples, success, measured frequency",
+        description="Loads and validates every episode and prints, per episode, the label, the "
+        "board height, the sample count, success by the paper's criterion and the measured "
+        "wiping frequency.",
+    )
+    ins.add_argument("directory", help="dataset directory written by `vfil collect`")
+    ins.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    ins.set_defaults(func=_cmd_inspect)
+
+    pd = sub.add_parser(
+        "plot-demos",
+        help="PNGs of one demonstration by phase and of measured vs label frequency",
+    )
+    pd.add_argument("directory", help="dataset directory written by `vfil collect`")
+    pd.add_argument("--episode", type=int, default=0, help="which episode to draw (default 0)")
+    pd.add_argument("--out", default=None, help="where to write the PNGs (default: DIRECTORY)")
+    pd.set_defaults(func=_cmd_plot_demos)
     return parser
 
 
@@ -105,7 +202,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args))
-    except (ValueError, FileNotFoundError) as exc:
+    except (ValueError, FileNotFoundError) as exc:  # DatasetError is a ValueError
         print(f"vfil {args.command}: error: {exc}", file=sys.stderr)
         return 2
 

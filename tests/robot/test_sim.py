@@ -153,7 +153,7 @@ def test_eraser_rests_on_board_with_its_weight():
     mass = sim.config.scene.eraser_mass_kg
     assert gt.eraser_board_force() == pytest.approx(mass * 9.81, rel=0.02)
     position, _ = gt.eraser_pose()
-    height = sim.config.scene.board_height_m + sim.config.scene.eraser_size_m[2] / 2
+    height = sim.config.scene.board_height_m + sim.config.scene.eraser_base_size_m[2] / 2
     assert position[2] == pytest.approx(height, abs=1e-3)
 
 

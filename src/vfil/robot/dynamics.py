@@ -65,3 +65,38 @@ class GravityModel:
         out = self._bias[self._dofadr[:k]]
         out[:, -1] += self._bias[self._finger_b_dof[:k]]
         return out.reshape(theta.shape)
+
+
+class Kinematics:
+    """Forward kinematics of the tool point (palm centre) in the arm's base frame, from angles.
+
+    Used by whoever holds the leader (the operator model) to know where its hand is from the
+    leader's own encoders, as a person feels their own hand; no simulator state is read.
+    """
+
+    def __init__(self, arm: ArmParameters | None = None) -> None:
+        arm = arm or ArmParameters()
+        self._model = mujoco.MjModel.from_xml_string(single_arm_mjcf(arm))
+        self._data = mujoco.MjData(self._model)
+        m = self._model
+        self._qadr = np.array([m.jnt_qposadr[m.joint(j).id] for j in CONTROLLED_JOINTS])
+        self._dofadr = np.array([m.jnt_dofadr[m.joint(j).id] for j in CONTROLLED_JOINTS])
+        self._finger_b_q = m.jnt_qposadr[m.joint("finger_b").id]
+        self._site = m.site("tool").id
+        self._jacp = np.zeros((3, m.nv))
+        self._jacr = np.zeros((3, m.nv))
+
+    def tool_pose(self, theta_rad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Tool position (m) and rotation matrix (3×3, columns = tool axes) for angles (rad)."""
+        d = self._data
+        d.qpos[self._qadr] = theta_rad
+        d.qpos[self._finger_b_q] = theta_rad[-1]
+        mujoco.mj_kinematics(self._model, d)
+        return d.site_xpos[self._site].copy(), d.site_xmat[self._site].reshape(3, 3).copy()
+
+    def tool_jacobian(self, theta_rad: np.ndarray) -> np.ndarray:
+        """Geometric Jacobian (6×7: linear m/rad then angular rad/rad) of the tool point."""
+        self.tool_pose(theta_rad)
+        mujoco.mj_comPos(self._model, self._data)
+        mujoco.mj_jacSite(self._model, self._data, self._jacp, self._jacr, self._site)
+        return np.vstack([self._jacp[:, self._dofadr], self._jacr[:, self._dofadr]])

@@ -28,13 +28,19 @@ FOLLOWER_PREFIX = "follower_"
 
 @dataclass(frozen=True)
 class SceneConfig:
-    """The wiping scene (m, kg): a horizontal whiteboard whose surface height is a parameter."""
+    """The wiping scene (m, kg): a horizontal whiteboard whose surface height is a parameter.
+
+    The eraser is a felt base with a narrow handle on top: the palm presses on the handle and
+    the fingers squeeze its sides (the gripper's pivots are 24 mm apart, so it cannot straddle
+    the base).
+    """
 
     board_height_m: float = 0.10
     board_center_xy_m: tuple[float, float] = (0.28, 0.0)
     board_size_xy_m: tuple[float, float] = (0.30, 0.50)
     board_friction: float = 0.35
-    eraser_size_m: tuple[float, float, float] = (0.030, 0.060, 0.045)
+    eraser_base_size_m: tuple[float, float, float] = (0.040, 0.080, 0.015)
+    eraser_handle_size_m: tuple[float, float, float] = (0.014, 0.050, 0.045)
     eraser_start_xy_m: tuple[float, float] = (0.28, 0.0)
     eraser_yaw_rad: float = 0.0
     eraser_mass_kg: float = 0.040
@@ -58,7 +64,12 @@ class SceneConfig:
     def eraser_start_pos_m(self) -> np.ndarray:
         """Eraser centre at rest on the board (m)."""
         x, y = self.eraser_start_xy_m
-        return np.array([x, y, self.board_height_m + self.eraser_size_m[2] / 2])
+        return np.array([x, y, self.board_height_m + self.eraser_base_size_m[2] / 2])
+
+    @property
+    def eraser_height_m(self) -> float:
+        """Height of the eraser from its felt to the top of its handle (m)."""
+        return self.eraser_base_size_m[2] + self.eraser_handle_size_m[2]
 
 
 @dataclass(frozen=True)
@@ -67,7 +78,7 @@ class PhysicsConfig:
 
     timestep_s: float = 0.001
     integrator: str = "implicitfast"
-    contact_solref: tuple[float, float] = (0.004, 1.0)
+    contact_solref: tuple[float, float] = (0.02, 1.0)
     extra: dict[str, str] = field(default_factory=dict)
 
 
@@ -95,7 +106,8 @@ def world_mjcf(
     h = scene.board_height_m
     bx, by = scene.board_center_xy_m
     sx, sy = scene.board_size_xy_m
-    ex, ey, ez = scene.eraser_size_m
+    ex, ey, ez = scene.eraser_base_size_m
+    hx, hy, hz = scene.eraser_handle_size_m
     epos = scene.eraser_start_pos_m
     solref = f"{physics.contact_solref[0]:.6g} {physics.contact_solref[1]:.6g}"
     half_yaw = scene.eraser_yaw_rad / 2
@@ -110,9 +122,13 @@ def world_mjcf(
             f'<body name="eraser" pos="{epos[0]:.6g} {epos[1]:.6g} {epos[2]:.6g}" quat="{equat}">'
             f'<freejoint name="eraser_free"/>'
             f'<geom name="eraser" type="box" size="{ex / 2:.6g} {ey / 2:.6g} {ez / 2:.6g}" '
-            f'mass="{scene.eraser_mass_kg:.6g}" contype="1" conaffinity="1" '
+            f'mass="{scene.eraser_mass_kg / 2:.6g}" contype="1" conaffinity="1" '
             f'friction="{scene.eraser_friction:.6g} 0.005 0.0001" solref="{solref}" '
-            f'condim="4" rgba="0.2 0.3 0.8 1"/></body>'
+            f'condim="4" rgba="0.2 0.3 0.8 1"/>'
+            f'<geom name="eraser_handle" type="box" size="{hx / 2:.6g} {hy / 2:.6g} {hz / 2:.6g}" '
+            f'pos="0 0 {(ez + hz) / 2:.6g}" mass="{scene.eraser_mass_kg / 2:.6g}" contype="1" '
+            f'conaffinity="1" friction="{scene.eraser_friction:.6g} 0.005 0.0001" '
+            f'solref="{solref}" condim="4" rgba="0.15 0.15 0.2 1"/></body>'
         )
     return f"""<mujoco model="vfil_crane_x7_pair">
   <compiler angle="radian" inertiafromgeom="auto" autolimits="true"/>

@@ -173,9 +173,11 @@ class BilateralSim(ArmPair):
         if cfg.scene.include_board:
             self._board_geom = m.geom("board").id
             self._eraser_geom = m.geom("eraser").id
+            self._eraser_handle_geom = m.geom("eraser_handle").id
             self._eraser_body = m.body("eraser").id
         else:
             self._board_geom = self._eraser_geom = self._eraser_body = -1
+            self._eraser_handle_geom = -1
         self.torque_limits_nm = cfg.arm.torque_limits_nm
         self._limits2 = np.broadcast_to(self.torque_limits_nm, (2, N_CONTROLLED)).copy()
         self._lsb = np.asarray(cfg.sensors.torque_lsb_nm)
@@ -316,14 +318,18 @@ class BilateralSim(ArmPair):
         """Applies external torques (N·m) to an arm's controlled joints until changed."""
         self.data.qfrc_applied[self._dofadr[self._arm_index(arm)]] = torque_nm
 
-    def apply_tool_force(self, arm: Arm, force_n: np.ndarray) -> None:
-        """Applies a world-frame force (N) at an arm's tool point (palm centre) until changed."""
+    def apply_tool_force(
+        self, arm: Arm, force_n: np.ndarray, torque_nm: np.ndarray | None = None
+    ) -> None:
+        """Applies a world-frame force (N) and torque (N·m) at an arm's tool point until changed."""
         i = self._arm_index(arm)
         body = self._hand_body[i]
         d = self.data
         offset = d.site_xpos[self._tool_site[i]] - d.xipos[body]
         d.xfrc_applied[body, :3] = force_n
         d.xfrc_applied[body, 3:] = np.cross(offset, force_n)
+        if torque_nm is not None:
+            d.xfrc_applied[body, 3:] += torque_nm
 
     def _arm_index(self, arm: Arm) -> int:
         if arm is self.leader:
@@ -388,8 +394,16 @@ class GroundTruth:
         return out
 
     def eraser_board_contact(self) -> bool:
-        """Whether the eraser touches the board with a compressive force."""
-        return self.eraser_board_force() > 0.0
+        """Whether the eraser touches the board (a contact between them with no gap)."""
+        s = self._sim
+        contact = s.data.contact
+        if not len(contact.dist):
+            return False
+        geom = contact.geom
+        pair = ((geom[:, 0] == s._board_geom) & (geom[:, 1] == s._eraser_geom)) | (
+            (geom[:, 0] == s._eraser_geom) & (geom[:, 1] == s._board_geom)
+        )
+        return bool((pair & (contact.dist <= 0.0)).any())
 
     def eraser_board_force(self) -> float:
         """Normal force between eraser and board (N); 0 when apart."""
@@ -405,7 +419,7 @@ class GroundTruth:
         """Total world force (N) the arm's geoms exert on the board and the eraser."""
         s = self._sim
         bodies = s._arm_bodies[s._arm_index(arm)]
-        targets = {s._board_geom, s._eraser_geom}
+        targets = {s._board_geom, s._eraser_geom, s._eraser_handle_geom}
         total = np.zeros(3)
         for g1, g2, force, _ in self._contacts():
             b1, b2 = s.model.geom_bodyid[g1], s.model.geom_bodyid[g2]

@@ -2,34 +2,16 @@
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
+from vfil.plotting import save_figure_atomically
 from vfil.robot.crane_x7 import CONTROLLED_JOINTS
 from vfil.teleop.scripted import DemoLog
 
 _SHOWN = (0, 1, 2, 4)  # j1 j2 j4 j6: the joints the script moves and presses with
-
-
-def save_figure_atomically(fig: plt.Figure, path: Path, dpi: int = 110) -> Path:
-    """Writes a figure to a temporary file beside ``path``, then renames it into place."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp.png", dir=path.parent)
-    os.close(fd)
-    try:
-        fig.savefig(tmp, dpi=dpi)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    return path
 
 
 def plot_bilateral_demo(log: DemoLog, path: Path) -> Path:

@@ -1,0 +1,167 @@
+"""Collecting a demonstration set in parallel: the paper's 18 by default.
+
+3 demonstrations at each of 0.4, 0.6, 0.8 Hz and each of 10 and 15 cm. Every episode's seed is
+spawned from one base seed (``numpy.random.SeedSequence``), recorded in the episode and in the
+dataset manifest, so the whole set is reproducible from that one number.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import platform
+import sys
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+
+import numpy as np
+
+import vfil
+from vfil.data import Episode, save_dataset
+from vfil.teleop.demonstration import (
+    CollectionConfig,
+    DemonstrationSpec,
+    demonstration_fields,
+    episode_from_fields,
+)
+
+PAPER_FREQUENCIES_HZ: tuple[float, ...] = (0.4, 0.6, 0.8)
+PAPER_HEIGHTS_M: tuple[float, ...] = (0.10, 0.15)
+PAPER_REPEATS = 3
+
+
+@dataclass(frozen=True)
+class CollectionPlan:
+    """Which demonstrations to record: every (frequency, height, repeat) with a spawned seed."""
+
+    frequencies_hz: tuple[float, ...] = PAPER_FREQUENCIES_HZ
+    heights_m: tuple[float, ...] = PAPER_HEIGHTS_M
+    repeats: int = PAPER_REPEATS
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if not self.frequencies_hz or any(
+            not (f > 0 and np.isfinite(f)) for f in self.frequencies_hz
+        ):
+            raise ValueError(f"frequencies {self.frequencies_hz}: each must be a number > 0 Hz")
+        if not self.heights_m or any(not (0 < h < 0.4) for h in self.heights_m):
+            raise ValueError(f"heights {self.heights_m}: each must lie in (0, 0.4) m")
+        if self.repeats < 1:
+            raise ValueError(f"repeats={self.repeats}: must be >= 1")
+        if self.seed < 0:
+            raise ValueError(f"seed={self.seed}: must be >= 0")
+
+    def specs(self) -> list[DemonstrationSpec]:
+        """The demonstrations in a fixed order, each with its own seed."""
+        combos = [
+            (f, h) for h in self.heights_m for f in self.frequencies_hz for _ in range(self.repeats)
+        ]
+        children = np.random.SeedSequence(self.seed).spawn(len(combos))
+        return [
+            DemonstrationSpec(
+                f_label_hz=f,
+                board_height_m=h,
+                seed=int(child.generate_state(1, dtype=np.uint32)[0]),
+            )
+            for (f, h), child in zip(combos, children, strict=True)
+        ]
+
+
+def _pool_context() -> mp.context.BaseContext:
+    # fork is cheap on Linux and nothing in the collection path holds threads; spawn elsewhere.
+    return mp.get_context("fork" if sys.platform.startswith("linux") else "spawn")
+
+
+def collect(
+    plan: CollectionPlan,
+    config: CollectionConfig | None = None,
+    workers: int | None = None,
+    progress: Callable[[int, int, DemonstrationSpec], None] | None = None,
+) -> list[Episode]:
+    """Simulates every planned demonstration, in parallel over ``workers`` processes."""
+    config = config or CollectionConfig()
+    specs = plan.specs()
+    workers = max(1, min(workers or os.cpu_count() or 1, len(specs)))
+    results: list[Episode | None] = [None] * len(specs)
+    if workers == 1:
+        for i, spec in enumerate(specs):
+            results[i] = episode_from_fields(demonstration_fields(spec, config))
+            if progress:
+                progress(i + 1, len(specs), spec)
+    else:
+        with ProcessPoolExecutor(max_workers=workers, mp_context=_pool_context()) as pool:
+            futures = {
+                pool.submit(demonstration_fields, spec, config): i for i, spec in enumerate(specs)
+            }
+            for done, future in enumerate(as_completed(futures), start=1):
+                i = futures[future]
+                results[i] = episode_from_fields(future.result())
+                if progress:
+                    progress(done, len(specs), specs[i])
+    return [r for r in results if r is not None]
+
+
+def collect_to_directory(
+    out: str | os.PathLike[str],
+    plan: CollectionPlan,
+    config: CollectionConfig | None = None,
+    workers: int | None = None,
+    show_progress: bool = True,
+) -> tuple[list[Episode], float]:
+    """Collects the plan and writes it atomically as a dataset directory; returns (episodes, s)."""
+    start = time.perf_counter()
+    bar = None
+    if show_progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(plan.specs()), desc="demonstrations", unit="demo", file=sys.stderr)
+
+    def tick(done: int, total: int, spec: DemonstrationSpec) -> None:
+        if bar is not None:
+            bar.set_postfix_str(f"{spec.f_label_hz:g} Hz, {spec.board_height_m * 100:g} cm")
+            bar.update(1)
+
+    try:
+        episodes = collect(plan, config, workers, tick)
+    finally:
+        if bar is not None:
+            bar.close()
+    elapsed = time.perf_counter() - start
+    save_dataset(
+        out,
+        episodes,
+        manifest_extra={
+            "seed": plan.seed,
+            "frequencies_hz": list(plan.frequencies_hz),
+            "heights_m": list(plan.heights_m),
+            "repeats": plan.repeats,
+            "collection_wall_time_s": round(elapsed, 3),
+            "vfil_version": vfil.__version__,
+            "python": platform.python_version(),
+        },
+    )
+    return episodes, elapsed
+
+
+def parse_list(text: str, name: str, scale: float = 1.0) -> tuple[float, ...]:
+    """Parses a comma-separated list of numbers for the CLI (scaled, e.g. cm → m)."""
+    try:
+        values = tuple(float(v) * scale for v in text.split(",") if v.strip())
+    except ValueError as exc:
+        raise ValueError(f"--{name} {text!r}: expected comma-separated numbers") from exc
+    if not values:
+        raise ValueError(f"--{name} {text!r}: expected at least one number")
+    return values
+
+
+__all__: Sequence[str] = [
+    "PAPER_FREQUENCIES_HZ",
+    "PAPER_HEIGHTS_M",
+    "PAPER_REPEATS",
+    "CollectionPlan",
+    "collect",
+    "collect_to_directory",
+    "parse_list",
+]
