@@ -1,13 +1,22 @@
-"""Single-step F2FL latency: StepPolicy vs nn.LSTM one step at a time vs a loop of LSTMCell.
+"""Single-step F2FL latency: StepPolicy (full, prepared) vs nn.LSTM one step vs LSTMCell loop.
 
 Usage: python benchmarks/inference.py [--threads 1] [--repeats 2000] [--sizes paper quick]
+                                      [--flush-mb 0]
 
 Every variant runs batch 1, one step per call, with state carried, on the same random weights
 and inputs, interleaved in rounds so that machine noise hits them alike. StepPolicy's time
 includes scaling raw input, the finite checks and unscaling the output; the torch baselines
-time only the network (plus tensor wrapping). Two reference rows help read the numbers:
-"torch addmv" is StepPolicy's algorithm written with preallocated torch tensors, and
-"GEMV floor" is the L matrix–vector products alone, which at batch 1 bound any implementation.
+time only the network (plus tensor wrapping). StepPolicy rows:
+  full step       step() with no prepare() before it: all of a step's work;
+  prepared step   step() alone, timed after an untimed prepare(): the latency from input to
+                  output when the runtime prepares between steps;
+  prepare()       prepare() alone, timed after an untimed step(): the work moved off the path;
+  step+prepare    step(x, prepare_next=True): the total work per step when preparing.
+Reference rows: "GEMV floor" is the bare matrix–vector products (np.dot, float32, StepPolicy's
+layout), which at batch 1 bound any implementation: all L fused [W_ih | b | W_hh] products for
+a full step, the L W_ih ones alone for a prepared step. With --flush-mb N, N MiB are written
+between the untimed setup and each timed call, evicting the weights from L1/L2 as the rest of a
+control period would (the cost of the flush itself is not timed).
 """
 
 from __future__ import annotations
@@ -24,9 +33,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--repeats", type=int, default=2000, help="timed steps per variant and size")
     p.add_argument("--rounds", type=int, default=5, help="interleaved rounds (default 5)")
     p.add_argument("--sizes", nargs="+", default=["paper", "quick"], help="ModelConfig presets")
+    p.add_argument(
+        "--flush-mb", type=int, default=0, help="MiB written before each timed call (default 0)"
+    )
     args = p.parse_args(argv)
-    if args.threads < 1 or args.repeats < args.rounds or args.rounds < 1:
-        p.error("need --threads ≥ 1, --rounds ≥ 1 and --repeats ≥ --rounds")
+    if args.threads < 1 or args.repeats < args.rounds or args.rounds < 1 or args.flush_mb < 0:
+        p.error("need --threads ≥ 1, --rounds ≥ 1, --repeats ≥ --rounds and --flush-mb ≥ 0")
     return args
 
 
@@ -40,6 +52,7 @@ import gc  # noqa: E402
 import platform  # noqa: E402
 import time  # noqa: E402
 from collections.abc import Callable  # noqa: E402
+from dataclasses import dataclass  # noqa: E402
 
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
@@ -102,70 +115,22 @@ def make_lstm_cell_step(model: F2FL, scaler: ChannelScaler) -> StepFn:
     return step
 
 
-def make_torch_addmv_step(model: F2FL, scaler: ChannelScaler) -> StepFn:
-    """Returns StepPolicy's algorithm in preallocated torch tensors: addmv + in-place ops."""
-    cfg = model.config
-    hid, n_in, n_layers = cfg.hidden_size, cfg.input_size, cfg.num_layers
-    perm = torch.cat(
-        [torch.arange(0, 2 * hid), torch.arange(3 * hid, 4 * hid), torch.arange(2 * hid, 3 * hid)]
-    )
-    half = torch.cat([torch.full((3 * hid,), 0.5), torch.ones(hid)])[:, None]
-    weights, biases = [], []
-    for layer in range(n_layers):
-        w = torch.cat(
-            [
-                getattr(model.lstm, f"weight_ih_l{layer}"),
-                getattr(model.lstm, f"weight_hh_l{layer}"),
-            ],
-            1,
-        )
-        b = getattr(model.lstm, f"bias_ih_l{layer}") + getattr(model.lstm, f"bias_hh_l{layer}")
-        weights.append((w[perm] * half).detach().contiguous())
-        biases.append((b[perm] * half[:, 0]).detach().contiguous())
-    buf = torch.zeros(n_in + n_layers * hid)
-    c_all = torch.zeros(n_layers, hid)
-    gates, tmp = torch.empty(4 * hid), torch.empty(hid)
-    hs = [buf[n_in + k * hid : n_in + (k + 1) * hid] for k in range(n_layers)]
-    wins = [buf[0 : n_in + hid]] + [
-        buf[n_in + (k - 1) * hid : n_in + (k + 1) * hid] for k in range(1, n_layers)
-    ]
-    layers = list(zip(weights, biases, wins, c_all, hs, strict=True))
-    ifo, i_g, f_g, o_g, g_g = (
-        gates[: 3 * hid],
-        gates[:hid],
-        gates[hid : 2 * hid],
-        gates[2 * hid : 3 * hid],
-        gates[3 * hid :],
-    )
-    w_fc, b_fc = model.fc.weight.detach().clone(), model.fc.bias.detach().clone()
-    y = torch.empty(cfg.output_size)
-    x_view = buf[:n_in]
+def make_gemv_floor(config: ModelConfig, fused: bool) -> StepFn:
+    """Returns a step doing only the L GEMVs, v @ M with M (inputs, 4H) float32 in one block.
 
-    def step(x: np.ndarray) -> np.ndarray:
-        with torch.inference_mode():
-            x_view.copy_(torch.from_numpy(scaler.transform_input(x)))
-            for w, b, win, c, h in layers:
-                torch.addmv(b, w, win, out=gates)
-                gates.tanh_()
-                ifo.mul_(0.5).add_(0.5)
-                c.mul_(f_g).addcmul_(i_g, g_g)
-                torch.tanh(c, out=tmp)
-                torch.mul(o_g, tmp, out=h)
-            torch.addmv(b_fc, w_fc, hs[-1], out=y)
-        return scaler.inverse_transform_output(y.numpy().astype(np.float64))
-
-    return step
-
-
-def make_gemv_floor(config: ModelConfig) -> StepFn:
-    """Returns a step doing only the per-layer fused GEMVs (float32, one contiguous block)."""
+    fused: [x | 1 | h] @ [W_ih; b; W_hh]^T per layer (a full step's products); otherwise
+    [x | 1] @ [W_ih; r]^T (a prepared step's: the input half, the recurrent half as one row).
+    """
     hid = config.hidden_size
-    widths = [(config.input_size if k == 0 else hid) + 1 + hid for k in range(config.num_layers)]
+    widths = [
+        (config.input_size if k == 0 else hid) + 1 + (hid if fused else 0)
+        for k in range(config.num_layers)
+    ]
     rng = np.random.default_rng(0)
     block = rng.standard_normal(4 * hid * sum(widths)).astype(np.float32)
     mats, start = [], 0
     for w in widths:
-        mats.append(block[start : start + 4 * hid * w].reshape(4 * hid, w))
+        mats.append(block[start : start + 4 * hid * w].reshape(w, 4 * hid))
         start += 4 * hid * w
     vecs = [rng.standard_normal(w).astype(np.float32) for w in widths]
     out = np.empty(4 * hid, dtype=np.float32)
@@ -173,30 +138,56 @@ def make_gemv_floor(config: ModelConfig) -> StepFn:
 
     def step(x: np.ndarray) -> np.ndarray:
         for m, v in pairs:
-            np.dot(m, v, out=out)
+            np.dot(v, m, out=out)
         return out
 
     return step
 
 
+@dataclass(frozen=True)
+class Variant:
+    """One timed call `fn(x)`, after an untimed `setup(x)` (when given) before each call."""
+
+    fn: Callable[[np.ndarray], object]
+    setup: Callable[[np.ndarray], object] | None = None
+
+
+def make_flush(mebibytes: int) -> Callable[[], None]:
+    """Returns a function that writes `mebibytes` MiB (evicting caches), or does nothing."""
+    if mebibytes == 0:
+        return lambda: None
+    junk = np.zeros(mebibytes * 2**20 // 8)
+
+    def flush() -> None:
+        np.add(junk, 1.0, out=junk)
+
+    return flush
+
+
 def time_variants(
-    variants: dict[str, StepFn], xs: np.ndarray, repeats: int, rounds: int
+    variants: dict[str, Variant], xs: np.ndarray, args: argparse.Namespace
 ) -> dict[str, np.ndarray]:
-    """Returns per-call latencies (s) per variant, interleaved over `rounds` rounds."""
-    per_round = repeats // rounds
+    """Returns per-call latencies (s) per variant, interleaved over `args.rounds` rounds."""
+    per_round = args.repeats // args.rounds
     samples: dict[str, list[float]] = {name: [] for name in variants}
     names = list(variants)
     clock = time.perf_counter
+    flush = make_flush(args.flush_mb)
     gc_was_enabled = gc.isenabled()
     gc.disable()
     try:
-        for r in range(rounds):
+        for r in range(args.rounds):
             for name in names[r % len(names) :] + names[: r % len(names)]:
-                fn, out = variants[name], samples[name]
+                fn, setup, out = variants[name].fn, variants[name].setup, samples[name]
                 for k in range(min(200, per_round)):  # warm caches for this variant
+                    if setup is not None:
+                        setup(xs[k % len(xs)])
                     fn(xs[k % len(xs)])
                 for k in range(per_round):
                     x = xs[k % len(xs)]
+                    if setup is not None:
+                        setup(x)
+                    flush()
                     t0 = clock()
                     fn(x)
                     out.append(clock() - t0)
@@ -204,6 +195,9 @@ def time_variants(
         if gc_was_enabled:
             gc.enable()
     return {name: np.asarray(v) for name, v in samples.items()}
+
+
+NN_LSTM = "nn.LSTM eager, 1 step + state"
 
 
 def bench_size(name: str, args: argparse.Namespace) -> list[tuple[str, str, float, float, float]]:
@@ -216,24 +210,45 @@ def bench_size(name: str, args: argparse.Namespace) -> list[tuple[str, str, floa
         rng.normal(0, 2, (1000, cfg.input_size)), rng.normal(0, 2, (1000, cfg.output_size))
     )
     xs = rng.normal(0, 2, (256, cfg.input_size))
-    policy = StepPolicy(model, scaler)
-    variants: dict[str, StepFn] = {
-        "StepPolicy (ours, numpy)": policy.step,
-        "nn.LSTM eager, 1 step + state": make_nn_lstm_step(model, scaler),
-        "nn.LSTMCell loop": make_lstm_cell_step(model, scaler),
-        "torch addmv (same algorithm)": make_torch_addmv_step(model, scaler),
-        "GEMV floor (L np.dot only)": make_gemv_floor(cfg),
+    full, prepared, prep_only, chained = (StepPolicy(model, scaler) for _ in range(4))
+
+    def step_then_discard(x: np.ndarray) -> None:
+        prep_only.step(x)
+
+    def step_and_prepare(x: np.ndarray) -> np.ndarray:
+        return chained.step(x, prepare_next=True)
+
+    def prepare(_: np.ndarray) -> None:
+        prepared.prepare()
+
+    def prepare_only(_: np.ndarray) -> None:
+        prep_only.prepare()
+
+    nn_lstm = make_nn_lstm_step(model, scaler)
+    variants = {
+        "ours: full step (no prepare)": Variant(full.step),
+        "ours: prepared step (latency)": Variant(prepared.step, setup=prepare),
+        "ours: prepare() alone": Variant(prepare_only, setup=step_then_discard),
+        "ours: step + prepare (work)": Variant(step_and_prepare),
+        NN_LSTM: Variant(nn_lstm),
+        "nn.LSTMCell loop": Variant(make_lstm_cell_step(model, scaler)),
+        "GEMV floor, full (L fused)": Variant(make_gemv_floor(cfg, fused=True)),
+        "GEMV floor, prepared (L W_ih)": Variant(make_gemv_floor(cfg, fused=False)),
     }
-    # Same numbers before timing: ours vs nn.LSTM over the 256 inputs from a fresh state.
-    ours = np.stack([policy.step(x) for x in xs])
-    ref = np.stack([variants["nn.LSTM eager, 1 step + state"](x) for x in xs])
+    # Same numbers before timing, over the 256 inputs from a fresh state: ours unprepared and
+    # prepared (must agree bit for bit) vs nn.LSTM.
+    ours = np.stack([full.step(x) for x in xs])
+    ours_prepared = np.stack([chained.step(x, prepare_next=True) for x in xs])
+    ref = np.stack([nn_lstm(x) for x in xs])
     err = float(np.max(np.abs(ours - ref) / scaler.output_std))
+    same = "bit-identical" if np.array_equal(ours, ours_prepared) else "DIFFERENT"
     print(
-        f"{name}: StepPolicy vs nn.LSTM over {len(xs)} steps, max |Δ|/σ = {err:.1e}",
+        f"{name}: StepPolicy vs nn.LSTM over {len(xs)} steps, max |Δ|/σ = {err:.1e}; "
+        f"prepared vs unprepared: {same}",
         file=sys.stderr,
     )
-    samples = time_variants(variants, xs, args.repeats, args.rounds)
-    base = float(np.median(samples["nn.LSTM eager, 1 step + state"]))
+    samples = time_variants(variants, xs, args)
+    base = float(np.median(samples[NN_LSTM]))
     return [
         (
             name,
@@ -252,7 +267,8 @@ def main(argv: list[str] | None = None) -> None:
     torch.set_num_threads(args.threads)
     print(
         f"F2FL single-step latency, batch 1, threads={args.threads}, {args.repeats} steps per "
-        f"variant in {args.rounds} interleaved rounds, gc off while timing"
+        f"variant in {args.rounds} interleaved rounds, gc off while timing, "
+        f"{args.flush_mb} MiB flushed before each timed call"
     )
     print(f"{cpu_name()}, {os.cpu_count()} CPUs; torch {torch.__version__}, numpy {np.__version__}")
     rows = [row for size in args.sizes for row in bench_size(size, args)]

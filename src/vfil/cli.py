@@ -122,6 +122,54 @@ def _cmd_plot_demos(args: argparse.Namespace) -> int:
     return 0
 
 
+def resolve_checkpoint(run: str) -> Path:
+    """A training run directory (its best checkpoint) or a checkpoint directory itself."""
+    path = Path(run)
+    for candidate in (path / "best" / "checkpoint.json", path / "checkpoint.json"):
+        if candidate.is_file():
+            return candidate.parent
+    if path.is_file() and path.name == "checkpoint.json":
+        return path.parent
+    raise FileNotFoundError(f"{run}: no checkpoint here (expected RUN/best/checkpoint.json)")
+
+
+def _cmd_evaluate(args: argparse.Namespace) -> int:
+    from vfil.eval.protocol import EvaluationPlan, Sources
+    from vfil.eval.run import run_evaluation
+    from vfil.teleop.collect import parse_list
+
+    methods = tuple(m.strip() for m in args.methods.split(",") if m.strip())
+    if args.vfil is None and "vfil" in methods and args.methods == _DEFAULT_METHODS:
+        methods = tuple(m for m in methods if m != "vfil")
+    if args.cfil is None and "cfil" in methods and args.methods == _DEFAULT_METHODS:
+        methods = tuple(m for m in methods if m != "cfil")
+    if args.data is None and "playback" in methods and args.methods == _DEFAULT_METHODS:
+        methods = tuple(m for m in methods if m != "playback")
+    plan = EvaluationPlan(
+        methods=methods,
+        heights_m=parse_list(args.heights_cm, "heights-cm", scale=0.01),
+        labels_hz=parse_list(args.labels, "labels"),
+        trials=args.trials,
+        seed=args.seed,
+    )
+    sources = Sources(
+        vfil_checkpoint=resolve_checkpoint(args.vfil) if args.vfil else None,
+        cfil_checkpoint=resolve_checkpoint(args.cfil) if args.cfil else None,
+        dataset=Path(args.data) if args.data else None,
+        threaded_model=args.threaded,
+    )
+    out = Path(args.out)
+    results, elapsed = run_evaluation(
+        out, plan, sources, workers=args.workers, show_progress=not args.quiet
+    )
+    print((out / "table.md").read_text())
+    print(f"{len(results)} trials in {elapsed:.1f} s; results in {out / 'results.json'}")
+    return 0
+
+
+_DEFAULT_METHODS = "vfil,cfil,playback"
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every subcommand."""
     parser = argparse.ArgumentParser(
@@ -193,6 +241,41 @@ def build_parser() -> argparse.ArgumentParser:
     pd.add_argument("--episode", type=int, default=0, help="which episode to draw (default 0)")
     pd.add_argument("--out", default=None, help="where to write the PNGs (default: DIRECTORY)")
     pd.set_defaults(func=_cmd_plot_demos)
+
+    ev = sub.add_parser(
+        "evaluate",
+        help="the paper's protocol: trials per method x height x label, Table I and figures",
+        description="Runs autonomous 40 s trials (the model, or the playback, as the leader) at "
+        "each commanded frequency and board height, in parallel, and writes results.json "
+        "(one record per trial), table.md (Table I's layout per method), frequencies_*.png "
+        "(achieved against commanded frequency) and traces/ (to recompute every figure). "
+        "Methods without a source (--vfil, --cfil, --data) are skipped.",
+    )
+    ev.add_argument("--vfil", default=None, help="VFIL training run (RUN or RUN/best)")
+    ev.add_argument("--cfil", default=None, help="CFIL training run (RUN or RUN/best)")
+    ev.add_argument("--data", default=None, help="demonstration dataset, for the playback method")
+    ev.add_argument("--out", required=True, help="output directory")
+    ev.add_argument(
+        "--methods",
+        default=_DEFAULT_METHODS,
+        help="comma-separated subset of vfil,cfil,playback (default: all with a source)",
+    )
+    ev.add_argument(
+        "--labels",
+        default="0.2,0.6,1.0,1.4",
+        help="commanded frequencies in Hz (default 0.2,0.6,1.0,1.4)",
+    )
+    ev.add_argument("--heights-cm", default="15,10", help="board heights in cm (default 15,10)")
+    ev.add_argument("--trials", type=int, default=5, help="trials per cell (default 5)")
+    ev.add_argument("--seed", type=int, default=0, help="base seed of the trial variation")
+    ev.add_argument("--workers", type=int, default=None, help="processes (default: cores)")
+    ev.add_argument(
+        "--threaded",
+        action="store_true",
+        help="run the model on its own thread, as the real-time runtime does",
+    )
+    ev.add_argument("--quiet", action="store_true", help="no progress bar")
+    ev.set_defaults(func=_cmd_evaluate)
     return parser
 
 

@@ -82,10 +82,14 @@ class Rig:
             self.config.sim.arm, self.config.control.gravity_mass_scale, rows=2
         )
         self.gains = self.config.control.gains(self.config.sim.arm)
-        self.bilateral = BilateralController(self.gains, self.sim.control_period_s, self.gravity)
-        self.bilateral.reset(
-            self.sim.leader.read_joint_angles(), self.sim.follower.read_joint_angles()
-        )
+        self.bilateral: BilateralController | None = None
+        if self.sim.leader is not None:  # a follower-only world runs autonomously
+            self.bilateral = BilateralController(
+                self.gains, self.sim.control_period_s, self.gravity
+            )
+            self.bilateral.reset(
+                self.sim.leader.read_joint_angles(), self.sim.follower.read_joint_angles()
+            )
 
     def follower_controller(self) -> FollowerController:
         """A follower-only controller (for autonomous operation) started at the present angles."""
@@ -96,6 +100,8 @@ class Rig:
     def bilateral_step(self) -> tuple[np.ndarray, np.ndarray]:
         """One 4-channel period: read encoders, control, command, advance the world."""
         sim = self.sim
+        if self.bilateral is None or sim.leader is None:
+            raise RuntimeError("this rig has no leader arm: build it with include_leader=True")
         tau_l, tau_f = self.bilateral.step(
             sim.leader.read_joint_angles(), sim.follower.read_joint_angles()
         )

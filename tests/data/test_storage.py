@@ -916,3 +916,44 @@ def test_append_episode(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None
     for a, b in zip(loaded, eps, strict=True):
         assert_identical(a, b)
     assert len(generations(root)) == 1
+
+
+def test_optional_operator_traces_round_trip(tmp_path) -> None:
+    """The operator's target and felt force, when present, are stored, checked and restored."""
+    import numpy as np
+
+    from vfil.data import Episode, EpisodeMeta, GroundTruth, load_episode, save_episode
+
+    n = 50
+    rng = np.random.default_rng(0)
+    arms = {
+        name: rng.normal(size=(n, 7))
+        for name in (
+            "leader_theta",
+            "leader_omega",
+            "leader_tau",
+            "follower_theta",
+            "follower_omega",
+            "follower_tau",
+        )
+    }
+    gt = GroundTruth(
+        contact=np.ones(n, bool),
+        hand_position=rng.normal(size=(n, 3)),
+        operator_target=rng.normal(size=(n, 3)),
+        operator_felt_force=rng.normal(size=(n, 3)),
+    )
+    ep = Episode(
+        sample_rate_hz=500.0,
+        joint_names=("a", "b", "c", "d", "e", "f", "g"),
+        ground_truth=gt,
+        meta=EpisodeMeta(f_label_hz=0.6, board_height_m=0.1, seed=1),
+        **arms,
+    )
+    path = save_episode(tmp_path / "e.h5", ep)
+    back = load_episode(path)
+    assert back == ep
+    np.testing.assert_array_equal(back.ground_truth.operator_target, gt.operator_target)
+    plain = ep.replace(ground_truth=GroundTruth(contact=gt.contact, hand_position=gt.hand_position))
+    assert plain != ep
+    assert load_episode(save_episode(tmp_path / "p.h5", plain)).ground_truth.operator_target is None

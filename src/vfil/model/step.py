@@ -40,12 +40,12 @@ from vfil.model.scaling import ChannelScaler
 _ALIGN_BYTES = 64
 
 
-def _aligned_empty(n: int, dtype: np.dtype) -> np.ndarray:
-    """Returns an uninitialised 1-D array of n elements starting on a 64-byte boundary."""
-    itemsize = dtype.itemsize
-    raw = np.empty(n * itemsize + _ALIGN_BYTES, dtype=np.uint8)
+def _aligned_empty(shape: int | tuple[int, ...], dtype: np.dtype) -> np.ndarray:
+    """Returns an uninitialised C-contiguous array of `shape` starting on a 64-byte boundary."""
+    n = math.prod((shape,) if isinstance(shape, int) else shape)
+    raw = np.empty(n * dtype.itemsize + _ALIGN_BYTES, dtype=np.uint8)
     offset = (-raw.ctypes.data) % _ALIGN_BYTES
-    return raw[offset : offset + n * itemsize].view(dtype)
+    return raw[offset : offset + n * dtype.itemsize].view(dtype).reshape(shape)
 
 
 class StepPolicy:
@@ -53,6 +53,7 @@ class StepPolicy:
 
     The weights and scaler are copied at construction: later changes to the model do not
     reach the policy. Inference semantics (no dropout), on the CPU, in `dtype` arithmetic.
+    For the lowest step latency call `prepare()` between steps (see the module docstring).
     """
 
     def __init__(
@@ -83,50 +84,75 @@ class StepPolicy:
         # Gate rows (i, f, g, o) in nn.LSTM → (i, f, o, g); ½ on i, f, o for the tanh sigmoid.
         perm = np.r_[0 : 2 * hid, 3 * hid : 4 * hid, 2 * hid : 3 * hid]
         row_scale = np.r_[np.full(3 * hid, 0.5), np.ones(hid)][:, None]
-        widths = [(n_in if layer == 0 else hid) + 1 + hid for layer in range(n_layers)]
-        block = _aligned_empty(4 * hid * sum(widths), dt)
-        self._weights: list[np.ndarray] = []
+        # All matrices are stored transposed (inputs × outputs, C order): GEMV as v @ M.
+        # Step: per layer [x | 1] @ [W_ih^T; r] with r = [1 | h] @ [b; W_hh^T] the recurrent
+        # half, written by prepare() into the last row. The step reads only these blocks
+        # (all layers back to back); prepare() reads only the [b; W_hh^T] blocks.
+        widths = [n_in if layer == 0 else hid for layer in range(n_layers)]
+        w_in_block = _aligned_empty(4 * hid * (sum(widths) + n_layers), dt)
+        w_rec_block = _aligned_empty((n_layers, 1 + hid, 4 * hid), dt)
+        w_in: list[np.ndarray] = []
         start = 0
         for layer, width in enumerate(widths):
-            w_ih = params[f"lstm.weight_ih_l{layer}"]
-            w_hh = params[f"lstm.weight_hh_l{layer}"]
+            view = w_in_block[start : start + 4 * hid * (width + 1)].reshape(width + 1, 4 * hid)
+            view[:width] = (params[f"lstm.weight_ih_l{layer}"][perm] * row_scale).T
+            view[width] = 0.0  # r: filled by prepare()
+            w_in.append(view)
+            start += view.size
             bias = params[f"lstm.bias_ih_l{layer}"] + params[f"lstm.bias_hh_l{layer}"]
-            fused = np.concatenate([w_ih, bias[:, None], w_hh], axis=1)[perm] * row_scale
-            view = block[start : start + 4 * hid * width].reshape(4 * hid, width)
-            view[...] = fused
-            self._weights.append(view)
-            start += 4 * hid * width
-        self._w_fc = np.ascontiguousarray(params["fc.weight"], dtype=dt)
-        self._b_fc = np.ascontiguousarray(params["fc.bias"], dtype=dt)
-
+            fused = np.concatenate([bias[:, None], params[f"lstm.weight_hh_l{layer}"]], axis=1)
+            w_rec_block[layer] = (fused[perm] * row_scale).T
+        self._r = [w[-1] for w in w_in]  # (4H,) each: ½r_i, ½r_f, ½r_o, r_g
+        # [h_{L−1} | 1] @ [W_fc^T; b_fc], then ·σ + μ in float64.
+        self._w_fc = _aligned_empty((hid + 1, cfg.output_size), dt)
+        self._w_fc[:hid] = params["fc.weight"].T
+        self._w_fc[hid] = params["fc.bias"]
+        self._out_std = scaler.output_std.astype(np.float64)
+        self._out_mean = scaler.output_mean.astype(np.float64)
         self._in_mean = scaler.input_mean.copy()
         self._in_std = scaler.input_std.copy()
-        self._out_mean = scaler.output_mean.copy()
-        self._out_std = scaler.output_std.copy()
 
-        # Activations [x | 1 | h_0 | 1 | h_1 | … | h_{L−1}]; ones at n_in + l·(hid + 1).
-        self._buf = np.zeros(n_in + n_layers * (hid + 1), dtype=dt)
-        self._ones = [n_in + layer * (hid + 1) for layer in range(n_layers)]
-        self._c = np.zeros((n_layers, hid), dtype=dt)
-        self._buf_backup = np.empty_like(self._buf)
-        self._c_backup = np.empty_like(self._c)
-        self._x = self._buf[:n_in]
-        self._h = [self._buf[o + 1 : o + 1 + hid] for o in self._ones]
-        windows = [self._buf[0 : n_in + 1 + hid]] + [
-            self._buf[self._ones[layer] - hid : self._ones[layer] + 1 + hid]
-            for layer in range(1, n_layers)
-        ]
-        self._layers = list(zip(self._weights, windows, self._c, self._h, strict=True))
-        self._gates = gates = np.empty(4 * hid, dtype=dt)
-        self._gate_views = (  # ifo (3H,), then i, f, o, g (H,) each
-            gates[: 3 * hid],
-            gates[:hid],
-            gates[hid : 2 * hid],
-            gates[2 * hid : 3 * hid],
-            gates[3 * hid :],
-        )
-        self._tmp = np.empty(hid, dtype=dt)
+        # Operands in one buffer [z | 1 | h_0 | 1 | h_1 | … | 1 | h_{L−1} | 1] (z: scaled x),
+        # so that [z | 1], [h_{l−1} | 1] (step) and [1 | h_l] (prepare) are contiguous views
+        # and the new h_l is written in place (nothing is copied or allocated per layer).
+        span = n_layers * (1 + hid)
+        self._buf = _aligned_empty(n_in + span + 1, dt)
+        self._z = self._buf[:n_in]
+        rows = self._buf[n_in : n_in + span].reshape(n_layers, 1 + hid)  # [1 | h_l]
+        self._ones = rows[:, 0]
+        self._h = rows[:, 1:]  # (L, H) view of the state h
+        # Row l of _g: the gates of layer l, then its cell state: [i | f | o | g | c_l] (5H,).
+        self._g = _aligned_empty((n_layers, 5 * hid), dt)
+        self._c = self._g[:, 4 * hid :]  # (L, H) view of the state c
+        self._rec = list(zip(rows, w_rec_block, self._r, strict=True))  # for prepare()
+        # prepare() snapshots (h, c) here: the state a failed step restores. _fresh: the r
+        # rows and the snapshot were computed from the current (h, c).
+        self._h_prev = np.empty((n_layers, hid), dtype=dt)
+        self._c_prev = np.empty((n_layers, hid), dtype=dt)
+        self._fresh = False
+        self._t2 = t2 = np.empty(2 * hid, dtype=dt)
+        self._t = np.empty(hid, dtype=dt)
         self._half = np.full(3 * hid, 0.5, dtype=dt)  # an array operand: cheaper than a scalar
+        inputs = [self._buf[: n_in + 1]] + [
+            self._buf[n_in + layer * (1 + hid) + 1 : n_in + (layer + 1) * (1 + hid) + 1]
+            for layer in range(n_layers)
+        ]  # [z | 1], [h_0 | 1], …, [h_{L−1} | 1] (the last one is the FC's)
+        self._fc_in = inputs[-1]
+        self._layers = [
+            (
+                w_in[layer],  # (n_in | H) + 1, 4H
+                inputs[layer],  # [x | 1] or [h_{l−1} | 1], h_{l−1} already the new one
+                g[: 4 * hid],  # i, f, o, g pre-activations, then activations
+                g[: 3 * hid],  # i, f, o
+                g[: 2 * hid],  # i, f
+                g[3 * hid :],  # g, c: (i, f)·(g, c) = (i·g, f·c) in one call
+                g[2 * hid : 3 * hid],  # o
+                self._c[layer],
+                self._h[layer],
+            )
+            for layer, g in enumerate(self._g)
+        ]
+        self._t2_halves = (t2[:hid], t2[hid:])
         self._x64 = np.empty(n_in, dtype=np.float64)
         self._y = np.empty(cfg.output_size, dtype=dt)
         self._y64 = np.empty(cfg.output_size, dtype=np.float64)
@@ -140,15 +166,22 @@ class StepPolicy:
         ckpt = load_checkpoint(path, expected_config=expected_config)
         return cls(ckpt.model, ckpt.scaler)
 
+    @property
+    def prepared(self) -> bool:
+        """Whether the recurrent half of the next step is already computed (by prepare())."""
+        return self._fresh
+
     def reset(self) -> None:
         """Zeros the LSTM state (h, c), as at the start of an episode."""
         self._buf.fill(0.0)
-        self._buf[self._ones] = 1.0
+        self._ones[...] = 1.0
+        self._buf[-1] = 1.0
         self._c.fill(0.0)
+        self._fresh = False
 
     def get_state(self) -> tuple[np.ndarray, np.ndarray]:
         """Returns copies of (h, c), each (num_layers, hidden_size)."""
-        return np.stack(self._h), self._c.copy()
+        return self._h.copy(), self._c.copy()
 
     def set_state(self, h: np.ndarray, c: np.ndarray) -> None:
         """Sets (h, c), each (num_layers, hidden_size), e.g. from get_state or a batch run."""
@@ -158,15 +191,32 @@ class StepPolicy:
             raise ValueError(f"StepPolicy.set_state: h, c must be {want}, got {h.shape}, {c.shape}")
         if not (np.isfinite(h).all() and np.isfinite(c).all()):
             raise ValueError("StepPolicy.set_state: h and c must be finite")
-        for layer, h_view in enumerate(self._h):
-            h_view[...] = h[layer]
+        self._h[...] = h
         self._c[...] = c
+        self._fresh = False
 
-    def step(self, x: np.ndarray) -> np.ndarray:
+    def prepare(self) -> None:
+        """Computes the next step's recurrent half W_hh·h + b (4H per layer) from the state.
+
+        Idempotent and optional: step() calls it itself when the state changed since (a step,
+        reset or set_state), with bit-identical results. Called between steps, it takes about
+        half of a step's work off the step's critical path; it does not remove that work.
+        """
+        if self._fresh:
+            return
+        for operand, w_rec, r in self._rec:
+            np.dot(operand, w_rec, out=r)  # [1 | h_l] @ [b; W_hh^T], into W_in's last row
+        np.copyto(self._h_prev, self._h)
+        np.copyto(self._c_prev, self._c)
+        self._fresh = True
+
+    def step(self, x: np.ndarray, *, prepare_next: bool = False) -> np.ndarray:
         """Returns the raw output (output_size,) float64 for raw input x (input_size,).
 
-        Raises ValueError on a wrong shape or a non-finite input or output; the state is then
-        left as it was before the call.
+        With `prepare_next`, calls prepare() once the output is computed (same results, for
+        callers that do not schedule it themselves). Raises ValueError on a wrong shape or a
+        non-finite input or output; the state is then left as it was before the call (and a
+        prepared recurrent half stays valid for it).
         """
         x64 = np.asarray(x, dtype=np.float64)
         if x64.shape != self._x64.shape:
@@ -174,44 +224,47 @@ class StepPolicy:
                 f"StepPolicy.step: x must have shape {self._x64.shape} (raw, unscaled), "
                 f"got {x64.shape}"
             )
-        z = self._x  # the scaled input, written into the first layer's operand (not state)
+        z = self._z
         np.subtract(x64, self._in_mean, out=self._x64)
         np.divide(self._x64, self._in_std, out=z, casting="same_kind")
         # z·z is finite iff every z is (NaN/inf propagate) and small enough to square
         # (|z| < 1.8e19 scaler stds in float32): one cheap call guards the whole network.
         if not math.isfinite(np.dot(z, z)):
             self._refuse_input(x64, z)
-        np.copyto(self._buf_backup, self._buf)
-        np.copyto(self._c_backup, self._c)
+        if not self._fresh:
+            self.prepare()
 
         dot, tanh, mul, add = np.dot, np.tanh, np.multiply, np.add
-        gates, tmp = self._gates, self._tmp
-        ifo, i_g, f_g, o_g, g_g = self._gate_views
+        t, t2 = self._t, self._t2
+        t_ig, t_fc = self._t2_halves
         half = self._half
-        for weight, window, c, h in self._layers:
-            dot(weight, window, out=gates)  # ½z_i, ½z_f, ½z_o, z_g (bias included)
+        for w_in, operand, gates, ifo, i_f, g_c, o_g, c, h in self._layers:
+            dot(operand, w_in, out=gates)  # ½z_i, ½z_f, ½z_o, z_g: input half + r
             tanh(gates, out=gates)
             mul(ifo, half, out=ifo)
             add(ifo, half, out=ifo)  # i, f, o = sigmoid(z)
-            mul(c, f_g, out=c)
-            mul(i_g, g_g, out=tmp)
-            add(c, tmp, out=c)  # c ← f·c + i·g
-            tanh(c, out=tmp)
-            mul(o_g, tmp, out=h)  # h ← o·tanh(c), in place in the next layer's operand
+            mul(i_f, g_c, out=t2)  # i·g, f·c
+            add(t_ig, t_fc, out=c)  # c ← f·c + i·g
+            tanh(c, out=t)
+            mul(o_g, t, out=h)  # h ← o·tanh(c): the next layer's input, in place
         y, y64 = self._y, self._y64
-        dot(self._w_fc, self._h[-1], out=y)
-        add(y, self._b_fc, out=y)
+        dot(self._fc_in, self._w_fc, out=y)
         mul(y, self._out_std, out=y64)
         add(y64, self._out_mean, out=y64)
         if not math.isfinite(y64.dot(y64)) and not np.isfinite(y64).all():
-            np.copyto(self._buf, self._buf_backup)
-            np.copyto(self._c, self._c_backup)
+            # The snapshot is the state the r rows were computed from: they stay valid.
+            np.copyto(self._h, self._h_prev)
+            np.copyto(self._c, self._c_prev)
             bad = np.flatnonzero(~np.isfinite(y64)).tolist()
             raise ValueError(
                 f"StepPolicy.step: model output is non-finite at channels {bad} (weights too "
                 f"large for {self.dtype}?); state kept"
             )
-        return y64.copy()
+        self._fresh = False
+        out = y64.copy()
+        if prepare_next:
+            self.prepare()
+        return out
 
     def _refuse_input(self, x64: np.ndarray, z: np.ndarray) -> None:
         """Raises ValueError naming the non-finite or out-of-range input channels."""

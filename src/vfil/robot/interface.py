@@ -34,6 +34,10 @@ class Arm(ABC):
         """
 
     @abstractmethod
+    def hold(self) -> None:
+        """Switches to the servo's own position hold at the present angles (safe stop)."""
+
+    @abstractmethod
     def release_hold(self) -> None:
         """Leaves the safe holding mode entered after a refused command."""
 

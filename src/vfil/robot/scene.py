@@ -47,6 +47,7 @@ class SceneConfig:
     eraser_friction: float = 0.35
     finger_friction: float = 1.2
     include_board: bool = True
+    include_leader: bool = True
     leader_base_m: tuple[float, float, float] = (0.0, 1.0, 0.0)
     follower_base_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
@@ -79,6 +80,8 @@ class PhysicsConfig:
     timestep_s: float = 0.001
     integrator: str = "implicitfast"
     contact_solref: tuple[float, float] = (0.02, 1.0)
+    cone: str = "elliptic"
+    impratio: float = 10.0
     extra: dict[str, str] = field(default_factory=dict)
 
 
@@ -89,12 +92,16 @@ def world_mjcf(
     armature: np.ndarray,
 ) -> str:
     """The whole world as an MJCF string."""
-    leader = arm_mjcf_body(
-        LEADER_PREFIX,
-        scene.leader_base_m,
-        arm,
-        armature,
-        ArmGeometry(contype=0, conaffinity=0, rgba=(0.6, 0.7, 0.9, 1)),
+    leader = (
+        ""
+        if not scene.include_leader
+        else arm_mjcf_body(
+            LEADER_PREFIX,
+            scene.leader_base_m,
+            arm,
+            armature,
+            ArmGeometry(contype=0, conaffinity=0, rgba=(0.6, 0.7, 0.9, 1)),
+        )
     )
     follower = arm_mjcf_body(
         FOLLOWER_PREFIX,
@@ -132,8 +139,8 @@ def world_mjcf(
         )
     return f"""<mujoco model="vfil_crane_x7_pair">
   <compiler angle="radian" inertiafromgeom="auto" autolimits="true"/>
-  <option timestep="{physics.timestep_s:.9g}" integrator="{physics.integrator}" cone="elliptic"
-          impratio="10" gravity="0 0 -9.81"/>
+  <option timestep="{physics.timestep_s:.9g}" integrator="{physics.integrator}"
+          cone="{physics.cone}" impratio="{physics.impratio:.6g}" gravity="0 0 -9.81"/>
   <worldbody>
     <geom name="floor" type="plane" size="2 2 0.1" contype="0" conaffinity="1" rgba=".4 .4 .4 1"/>
     {leader}
@@ -141,11 +148,18 @@ def world_mjcf(
     {board}
   </worldbody>
   <equality>
-    {arm_equalities(LEADER_PREFIX, arm)}
+    {arm_equalities(LEADER_PREFIX, arm) if scene.include_leader else ""}
     {arm_equalities(FOLLOWER_PREFIX, arm)}
   </equality>
+  <sensor>
+    {
+        '<contact name="eraser_board" geom1="eraser" geom2="board" num="1" data="found"/>'
+        if scene.include_board
+        else ""
+    }
+  </sensor>
   <actuator>
-    {arm_actuators(LEADER_PREFIX, arm)}
+    {arm_actuators(LEADER_PREFIX, arm) if scene.include_leader else ""}
     {arm_actuators(FOLLOWER_PREFIX, arm)}
   </actuator>
 </mujoco>"""

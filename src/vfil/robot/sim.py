@@ -1,5 +1,7 @@
 """MuJoCo backend of the robot interface: a leader and a follower CRANE-X7 in one world.
 
+For autonomous operation the world can hold the follower alone (``include_leader=False``).
+
 What a controller sees is what a real arm gives: encoder angles quantized at 4096 counts/rev,
 and torque commands that pass through the servo (current quantization, saturation at the servo
 limit, noise on the current→torque path). Ground truth (true angles and velocities, applied and
@@ -118,6 +120,10 @@ class SimArm(Arm):
         """Stores the torque command (N·m) for the next physics interval."""
         self._sim._set_command(self._index, torque_nm)
 
+    def hold(self) -> None:
+        """Holds the present angles with the servo's own position loop (safe stop)."""
+        self._sim._start_hold(self._index)
+
     def release_hold(self) -> None:
         """Returns from the servo's position hold to torque control."""
         self._sim._holding[self._index] = False
@@ -150,7 +156,10 @@ class BilateralSim(ArmPair):
         self.model = mujoco.MjModel.from_xml_string(self.mjcf)
         self.data = mujoco.MjData(self.model)
         m = self.model
-        prefixes = (LEADER_PREFIX, FOLLOWER_PREFIX)
+        prefixes = (
+            (LEADER_PREFIX, FOLLOWER_PREFIX) if cfg.scene.include_leader else (FOLLOWER_PREFIX,)
+        )
+        self._n_arms = n_arms = len(prefixes)
         self._qadr = np.array(
             [[m.jnt_qposadr[m.joint(p + j).id] for j in CONTROLLED_JOINTS] for p in prefixes]
         )
@@ -174,25 +183,30 @@ class BilateralSim(ArmPair):
             self._board_geom = m.geom("board").id
             self._eraser_geom = m.geom("eraser").id
             self._eraser_handle_geom = m.geom("eraser_handle").id
+            self._contact_sensor = int(m.sensor_adr[m.sensor("eraser_board").id])
+            scene = cfg.scene
+            self._handle_top_local = np.array(
+                [0.0, 0.0, scene.eraser_base_size_m[2] / 2 + scene.eraser_handle_size_m[2]]
+            )
             self._eraser_body = m.body("eraser").id
         else:
             self._board_geom = self._eraser_geom = self._eraser_body = -1
             self._eraser_handle_geom = -1
         self.torque_limits_nm = cfg.arm.torque_limits_nm
-        self._limits2 = np.broadcast_to(self.torque_limits_nm, (2, N_CONTROLLED)).copy()
+        self._limits2 = np.broadcast_to(self.torque_limits_nm, (n_arms, N_CONTROLLED)).copy()
         self._lsb = np.asarray(cfg.sensors.torque_lsb_nm)
         self._quantize_torque = bool(self._lsb.all())
         self._inv_lsb = 1.0 / self._lsb if self._quantize_torque else self._lsb
         counts = cfg.sensors.encoder_counts_per_rev
         self._counts_per_rad = counts / (2 * math.pi) if counts else 0.0
         # Actuators are declared leader first, then follower, in joint order: one slice writes all.
-        if not np.array_equal(self._actuators.ravel(), np.arange(2 * N_CONTROLLED)):
+        if not np.array_equal(self._actuators.ravel(), np.arange(n_arms * N_CONTROLLED)):
             raise RuntimeError("unexpected actuator order in the generated model")
         self._hold_kp = _HOLD_KP * np.asarray(cfg.arm.nominal_inertia)
         self._hold_kd = _HOLD_KD * np.asarray(cfg.arm.nominal_inertia)
-        self.leader = SimArm(self, 0, "leader")
-        self.follower = SimArm(self, 1, "follower")
-        self.arms = (self.leader, self.follower)
+        self.leader: SimArm | None = SimArm(self, 0, "leader") if n_arms == 2 else None
+        self.follower = SimArm(self, n_arms - 1, "follower")
+        self.arms = tuple(a for a in (self.leader, self.follower) if a is not None)
         self.ground_truth = GroundTruth(self)
         self.reset(cfg.seed)
 
@@ -205,15 +219,16 @@ class BilateralSim(ArmPair):
             self.config.initial_angles_rad if initial_angles_rad is None else initial_angles_rad,
             dtype=float,
         )
-        for arm in range(2):
+        n = self._n_arms
+        for arm in range(n):
             self.data.qpos[self._qadr[arm]] = q0
             self.data.qpos[self._finger_b_q[arm]] = q0[-1]
-        self._command = np.zeros((2, N_CONTROLLED))
-        self.applied_torque_nm = np.zeros((2, N_CONTROLLED))
-        self._holding = np.zeros(2, dtype=bool)
-        self._hold_angles = np.zeros((2, N_CONTROLLED))
+        self._command = np.zeros((n, N_CONTROLLED))
+        self.applied_torque_nm = np.zeros((n, N_CONTROLLED))
+        self._holding = np.zeros(n, dtype=bool)
+        self._hold_angles = np.zeros((n, N_CONTROLLED))
         self._steps = 0
-        self._noise = np.zeros((0, 2, N_CONTROLLED))
+        self._noise = np.zeros((0, n, N_CONTROLLED))
         self._noise_index = 0
         mujoco.mj_forward(self.model, self.data)
         self._read_encoders()
@@ -245,7 +260,7 @@ class BilateralSim(ArmPair):
         """Current-path noise for one period (N·m), drawn from the seeded stream in blocks."""
         if self._noise_index >= len(self._noise):
             std = self.config.sensors.torque_noise_std_nm
-            self._noise = self._rng.normal(0.0, std, (4096, 2, N_CONTROLLED))
+            self._noise = self._rng.normal(0.0, std, (4096, self._n_arms, N_CONTROLLED))
             self._noise_index = 0
         self._noise_index += 1
         return self._noise[self._noise_index - 1]
@@ -261,12 +276,15 @@ class BilateralSim(ArmPair):
             self._refuse(arm, tau)
         self._command[arm] = tau
 
-    def _refuse(self, arm: int, tau: np.ndarray) -> None:
-        bad = [CONTROLLED_JOINTS[i] for i in np.flatnonzero(~np.isfinite(tau))]
+    def _start_hold(self, arm: int) -> None:
         if not self._holding[arm]:
             self._holding[arm] = True
             self._hold_angles[arm] = self.data.qpos[self._qadr[arm]]
         self._command[arm] = 0.0
+
+    def _refuse(self, arm: int, tau: np.ndarray) -> None:
+        bad = [CONTROLLED_JOINTS[i] for i in np.flatnonzero(~np.isfinite(tau))]
+        self._start_hold(arm)
         what = (
             f"non-finite torque command on joint(s) {', '.join(bad)}"
             if bad
@@ -285,7 +303,7 @@ class BilateralSim(ArmPair):
             tau *= self._lsb
         else:
             tau = self._command.copy()
-        if self._holding[0] or self._holding[1]:
+        if self._holding.any():
             d = self.data
             for arm in np.flatnonzero(self._holding):
                 q = d.qpos[self._qadr[arm]]
@@ -304,7 +322,7 @@ class BilateralSim(ArmPair):
         """Advances the world one control period with the torques held (zero-order hold)."""
         tau = self._servo_torques()
         self.applied_torque_nm = tau
-        self.data.ctrl[: 2 * N_CONTROLLED] = tau.ravel()
+        self.data.ctrl[: self._n_arms * N_CONTROLLED] = tau.ravel()
         mujoco.mj_step(self.model, self.data, nstep=self.config.substeps)
         self._steps += 1
         if not math.isfinite(self.data.qpos.sum()):
@@ -332,10 +350,10 @@ class BilateralSim(ArmPair):
             d.xfrc_applied[body, 3:] += torque_nm
 
     def _arm_index(self, arm: Arm) -> int:
-        if arm is self.leader:
-            return 0
         if arm is self.follower:
-            return 1
+            return self._n_arms - 1
+        if arm is self.leader and arm is not None:
+            return 0
         raise ValueError("arm does not belong to this simulator")
 
 
@@ -394,16 +412,15 @@ class GroundTruth:
         return out
 
     def eraser_board_contact(self) -> bool:
-        """Whether the eraser touches the board (a contact between them with no gap)."""
+        """Whether the eraser touches the board (MuJoCo's contact sensor found a contact)."""
         s = self._sim
-        contact = s.data.contact
-        if not len(contact.dist):
-            return False
-        geom = contact.geom
-        pair = ((geom[:, 0] == s._board_geom) & (geom[:, 1] == s._eraser_geom)) | (
-            (geom[:, 0] == s._eraser_geom) & (geom[:, 1] == s._board_geom)
-        )
-        return bool((pair & (contact.dist <= 0.0)).any())
+        return bool(s.data.sensordata[s._contact_sensor] > 0)
+
+    def eraser_handle_top(self) -> np.ndarray:
+        """World position of the centre of the eraser handle's top face (m)."""
+        s = self._sim
+        b = s._eraser_body
+        return s.data.xpos[b] + s.data.xmat[b].reshape(3, 3) @ s._handle_top_local
 
     def eraser_board_force(self) -> float:
         """Normal force between eraser and board (N); 0 when apart."""

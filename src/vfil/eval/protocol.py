@@ -1,0 +1,246 @@
+"""The paper's evaluation protocol: trials over methods × heights × labels, in parallel.
+
+Default: VFIL, CFIL and playback; 5 trials at each commanded frequency 0.2, 0.6, 1.0, 1.4 Hz and
+each board height 15 and 10 cm. Trial (height, label, k) gets the same variation seed for every
+method, so methods are compared on the same scenes.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing as mp
+import os
+import sys
+import tempfile
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from vfil.data import Episode, open_dataset
+from vfil.eval.trial import METHODS, TrialConfig, TrialResult, TrialSpec, run_trial
+from vfil.runtime.leaders import LeaderSource, ModelLeader, PlaybackLeader
+
+PAPER_LABELS_HZ: tuple[float, ...] = (0.2, 0.6, 1.0, 1.4)
+PAPER_HEIGHTS_M: tuple[float, ...] = (0.15, 0.10)
+PAPER_TRIALS = 5
+
+
+@dataclass(frozen=True)
+class EvaluationPlan:
+    """Which trials to run; seeds are spawned from ``seed`` per (height, label, trial)."""
+
+    methods: tuple[str, ...] = METHODS
+    heights_m: tuple[float, ...] = PAPER_HEIGHTS_M
+    labels_hz: tuple[float, ...] = PAPER_LABELS_HZ
+    trials: int = PAPER_TRIALS
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        bad = [m for m in self.methods if m not in METHODS]
+        if bad or not self.methods:
+            raise ValueError(f"methods {self.methods}: each must be one of {METHODS}")
+        if not self.labels_hz or any(not (f > 0 and np.isfinite(f)) for f in self.labels_hz):
+            raise ValueError(f"labels {self.labels_hz}: each must be a frequency > 0 Hz")
+        if not self.heights_m or any(not (0 < h < 0.4) for h in self.heights_m):
+            raise ValueError(f"heights {self.heights_m}: each must lie in (0, 0.4) m")
+        if self.trials < 1:
+            raise ValueError(f"trials={self.trials}: must be >= 1")
+
+    def specs(self) -> list[TrialSpec]:
+        """Every trial, methods outermost, with per-scene seeds shared across methods."""
+        scenes = [
+            (h, f, k) for h in self.heights_m for f in self.labels_hz for k in range(self.trials)
+        ]
+        children = np.random.SeedSequence(self.seed).spawn(len(scenes))
+        seeds = [int(c.generate_state(1, dtype=np.uint32)[0]) for c in children]
+        return [
+            TrialSpec(m, h, f, k, s)
+            for m in self.methods
+            for (h, f, k), s in zip(scenes, seeds, strict=True)
+        ]
+
+
+@dataclass(frozen=True)
+class Sources:
+    """Where each method's leader comes from: trained runs (checkpoint dirs) and the dataset."""
+
+    vfil_checkpoint: Path | None = None
+    cfil_checkpoint: Path | None = None
+    dataset: Path | None = None
+    playback_base_frequency_hz: float = 0.6
+    threaded_model: bool = False
+
+    def check(self, methods: tuple[str, ...]) -> None:
+        """Refuses a plan whose methods lack their source, naming what is missing."""
+        need = {
+            "vfil": self.vfil_checkpoint,
+            "cfil": self.cfil_checkpoint,
+            "playback": self.dataset,
+        }
+        missing = [m for m in methods if need[m] is None]
+        if missing:
+            flags = {"vfil": "--vfil RUN", "cfil": "--cfil RUN", "playback": "--data DIR"}
+            raise ValueError("no source for " + ", ".join(f"{m} ({flags[m]})" for m in missing))
+
+
+_POLICIES: dict[str, object] = {}
+_DEMOS: dict[tuple[str, float], tuple[Episode, tuple[float, float]]] = {}
+
+
+def _policy(path: Path):  # -> (StepPolicy, extra)
+    key = str(path)
+    if key not in _POLICIES:
+        from vfil.model import StepPolicy, load_checkpoint
+
+        checkpoint = load_checkpoint(path)
+        _POLICIES[key] = (StepPolicy(checkpoint.model, checkpoint.scaler), checkpoint.extra)
+    return _POLICIES[key]
+
+
+def playback_demonstration(
+    dataset: Path, height_m: float, base_frequency_hz: float
+) -> tuple[Episode, tuple[float, float]]:
+    """The first demonstration at f0 and this height, and its wiping loop (recording s)."""
+    key = (str(dataset), round(height_m, 6))
+    if key not in _DEMOS:
+        index = open_dataset(dataset)
+        chosen = None
+        for i, entry in enumerate(index):
+            if (
+                abs(entry.f_label_hz - base_frequency_hz) < 1e-9
+                and abs(entry.board_height_m - height_m) < 1e-6
+            ):
+                chosen = index.load(i)
+                break
+        if chosen is None:
+            raise ValueError(
+                f"{dataset}: no {base_frequency_hz:g} Hz demonstration at "
+                f"{height_m * 100:g} cm to play back"
+            )
+        wipe = chosen.phase("wipe")
+        j1 = chosen.leader_theta[wipe, 0]
+        centred = j1 - j1.mean()
+        ups = np.flatnonzero((centred[:-1] < 0) & (centred[1:] >= 0)) + wipe.start
+        if len(ups) < 3:
+            raise ValueError(f"{dataset}: the playback demonstration has too few strokes")
+        rate = chosen.sample_rate_hz
+        _DEMOS[key] = (chosen, (ups[1] / rate, ups[-1] / rate))
+    return _DEMOS[key]
+
+
+def make_leader(spec: TrialSpec, sources: Sources, control_period_s: float) -> LeaderSource:
+    """The leader source of one trial's method."""
+    if spec.method == "playback":
+        assert sources.dataset is not None
+        demo, loop = playback_demonstration(
+            sources.dataset, spec.height_m, sources.playback_base_frequency_hz
+        )
+        return PlaybackLeader(
+            demo.leader_theta,
+            demo.leader_omega,
+            demo.leader_tau,
+            demo.sample_rate_hz,
+            spec.f_label_hz,
+            base_frequency_hz=sources.playback_base_frequency_hz,
+            control_period_s=control_period_s,
+            loop_s=loop,
+        )
+    path = sources.vfil_checkpoint if spec.method == "vfil" else sources.cfil_checkpoint
+    assert path is not None
+    policy, extra = _policy(path)
+    trained = extra.get("method")
+    if trained is not None and trained != spec.method:
+        raise ValueError(
+            f"{path}: checkpoint was trained with method {trained!r}, not {spec.method!r}"
+        )
+    norm = extra.get("normalization", {}) if isinstance(extra.get("normalization"), dict) else {}
+    return ModelLeader(
+        policy,
+        spec.method,
+        spec.f_label_hz,
+        base_frequency_hz=float(norm.get("base_frequency_hz", 0.6)),
+        model_rate_hz=float(norm.get("model_rate_hz", 25.0)),
+        control_period_s=control_period_s,
+        threaded=sources.threaded_model,
+    )
+
+
+def _run_one(
+    spec: TrialSpec, sources: Sources, config: TrialConfig, traces: Path | None
+) -> dict[str, object]:
+    try:
+        import torch
+
+        torch.set_num_threads(1)
+    except ImportError:  # pragma: no cover - torch is a dependency
+        pass
+    leader = make_leader(spec, sources, config.rig.sim.control_period_s)
+    result, trace = run_trial(spec, leader, config)
+    if traces is not None:
+        trace.save(traces / f"{spec.name}.npz")
+    return result.to_dict()
+
+
+def _context() -> mp.context.BaseContext:
+    return mp.get_context("fork" if sys.platform.startswith("linux") else "spawn")
+
+
+def evaluate(
+    plan: EvaluationPlan,
+    sources: Sources,
+    config: TrialConfig | None = None,
+    traces: Path | None = None,
+    workers: int | None = None,
+    progress: Callable[[int, int, TrialResult], None] | None = None,
+) -> list[TrialResult]:
+    """Runs every planned trial (in parallel) and returns the results in plan order."""
+    config = config or TrialConfig()
+    sources.check(plan.methods)
+    specs = plan.specs()
+    workers = max(1, min(workers or os.cpu_count() or 1, len(specs)))
+    results: list[TrialResult | None] = [None] * len(specs)
+
+    def done(i: int, record: dict[str, object], count: int) -> None:
+        results[i] = TrialResult(**record)
+        if progress:
+            progress(count, len(specs), results[i])
+
+    if workers == 1:
+        for i, spec in enumerate(specs):
+            done(i, _run_one(spec, sources, config, traces), i + 1)
+    else:
+        with ProcessPoolExecutor(max_workers=workers, mp_context=_context()) as pool:
+            futures = {
+                pool.submit(_run_one, spec, sources, config, traces): i
+                for i, spec in enumerate(specs)
+            }
+            for count, future in enumerate(as_completed(futures), start=1):
+                done(futures[future], future.result(), count)
+    return [r for r in results if r is not None]
+
+
+def write_json_atomically(path: Path, payload: object) -> Path:
+    """Writes JSON to a temporary file beside ``path``, then renames it into place."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as f:
+            json.dump(payload, f, indent=2, allow_nan=False)
+            f.write("\n")
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return path
+
+
+@dataclass
+class EvaluationOutput:
+    """Paths of what an evaluation wrote."""
+
+    results_json: Path
+    tables: dict[str, Path] = field(default_factory=dict)
+    plots: dict[str, Path] = field(default_factory=dict)

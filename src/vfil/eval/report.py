@@ -1,0 +1,128 @@
+"""Table I and the achieved-frequency figures from trial results."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import matplotlib.pyplot as plt
+import numpy as np
+
+from vfil.eval.trial import TrialResult
+from vfil.plotting import save_figure_atomically
+
+METHOD_TITLES = {
+    "vfil": "With variable-frequency imitation learning (VFIL)",
+    "cfil": "Without VFIL (constant-frequency baseline, CFIL)",
+    "playback": "Playback of a 0.6 Hz demonstration, time axis scaled by f/f0",
+}
+
+
+def _cell(k: int, n: int) -> str:
+    return f"{k}/{n} ({100 * k / n:.0f} %)" if n else "–"
+
+
+def success_table(results: Sequence[TrialResult], method: str) -> str:
+    """Table I's layout in Markdown: rows height 15, 10, Total; columns the labels and Total."""
+    rows = [r for r in results if r.method == method]
+    labels = sorted({r.f_label for r in rows})
+    heights = sorted({r.height_cm for r in rows}, reverse=True)
+
+    def count(sel: list[TrialResult]) -> tuple[int, int]:
+        return sum(r.success for r in sel), len(sel)
+
+    head = "| Height (cm) | " + " | ".join(f"{f:g} Hz" for f in labels) + " | Total |"
+    lines = [f"**{METHOD_TITLES.get(method, method)}**", "", head, "|" + "---|" * (len(labels) + 2)]
+    for h in heights:
+        cells = [
+            _cell(*count([r for r in rows if r.height_cm == h and r.f_label == f])) for f in labels
+        ]
+        cells.append(_cell(*count([r for r in rows if r.height_cm == h])))
+        lines.append(f"| {h:g} | " + " | ".join(cells) + " |")
+    cells = [_cell(*count([r for r in rows if r.f_label == f])) for f in labels]
+    cells.append(_cell(*count(rows)))
+    lines.append("| Total | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def frequency_plot(results: Sequence[TrialResult], method: str, path: Path) -> Path:
+    """Achieved against commanded frequency of successful trials, with the dashed y = x line."""
+    rows = [r for r in results if r.method == method]
+    labels = sorted({r.f_label for r in rows})
+    fig, ax = plt.subplots(figsize=(6.2, 4.2))
+    top = max(1.6, max(labels, default=1.4) * 1.15)
+    ax.plot([0, top], [0, top], "k--", lw=0.9, label="y = x")
+    markers = {15.0: "o", 10.0: "s"}
+    offsets = {15.0: -0.02, 10.0: 0.02}
+    for h in sorted({r.height_cm for r in rows}, reverse=True):
+        ok = [r for r in rows if r.height_cm == h and r.success and r.achieved_frequency_hz]
+        failed = [r for r in rows if r.height_cm == h and not r.success and r.achieved_frequency_hz]
+        marker = markers.get(h, "^")
+        dx = offsets.get(h, 0.0)
+        if ok:
+            ax.scatter(
+                [r.f_label + dx for r in ok],
+                [r.achieved_frequency_hz for r in ok],
+                marker=marker,
+                s=36,
+                label=f"{h:g} cm, success",
+                zorder=3,
+            )
+        if failed:
+            ax.scatter(
+                [r.f_label + dx for r in failed],
+                [r.achieved_frequency_hz for r in failed],
+                marker=marker,
+                s=36,
+                facecolors="none",
+                edgecolors="0.5",
+                label=f"{h:g} cm, failed",
+                zorder=2,
+            )
+    for f in labels:
+        achieved = [
+            r.achieved_frequency_hz
+            for r in rows
+            if r.f_label == f and r.success and r.achieved_frequency_hz
+        ]
+        if achieved:
+            ax.plot([f - 0.06, f + 0.06], [np.mean(achieved)] * 2, color="tab:red", lw=1.2)
+    ax.set_xlim(0, top)
+    ax.set_ylim(0, top)
+    ax.set_xticks(labels)
+    ax.set_xlabel("frequency label (commanded) f (Hz)")
+    ax.set_ylabel("actual wiping frequency (Hz)")
+    ax.set_title(METHOD_TITLES.get(method, method), fontsize=9)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="upper left")
+    fig.tight_layout()
+    try:
+        return save_figure_atomically(fig, path)
+    finally:
+        plt.close(fig)
+
+
+def frequency_summary(results: Sequence[TrialResult], method: str) -> str:
+    """Mean ± std of the achieved frequency of successful trials per label, in Markdown."""
+    rows = [r for r in results if r.method == method]
+    labels = sorted({r.f_label for r in rows})
+    lines = [
+        "| label (Hz) | successful trials | achieved mean (Hz) | std (Hz) | error of mean |",
+        "|---|---|---|---|---|",
+    ]
+    for f in labels:
+        got = np.array(
+            [
+                r.achieved_frequency_hz
+                for r in rows
+                if r.f_label == f and r.success and r.achieved_frequency_hz
+            ]
+        )
+        if len(got):
+            lines.append(
+                f"| {f:g} | {len(got)} | {got.mean():.3f} | {got.std():.3f} | "
+                f"{100 * (got.mean() - f) / f:+.1f} % |"
+            )
+        else:
+            lines.append(f"| {f:g} | 0 | – | – | – |")
+    return "\n".join(lines) + "\n"

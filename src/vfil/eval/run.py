@@ -1,0 +1,111 @@
+"""``vfil evaluate``: the protocol end to end, writing results.json, table.md and the figures."""
+
+from __future__ import annotations
+
+import platform
+import sys
+import time
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+
+import vfil
+from vfil.eval.protocol import EvaluationPlan, Sources, evaluate, write_json_atomically
+from vfil.eval.report import frequency_plot, frequency_summary, success_table
+from vfil.eval.trial import TrialConfig, TrialResult, TrialTrace, measure
+
+
+def _write_text_atomically(path: Path, text: str) -> Path:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(text)
+    tmp.replace(path)
+    return path
+
+
+def run_evaluation(
+    out: Path,
+    plan: EvaluationPlan,
+    sources: Sources,
+    config: TrialConfig | None = None,
+    workers: int | None = None,
+    show_progress: bool = True,
+) -> tuple[list[TrialResult], float]:
+    """Runs the plan and writes results.json, settings.json, table.md, frequencies_*.png."""
+    config = config or TrialConfig()
+    out.mkdir(parents=True, exist_ok=True)
+    bar = None
+    if show_progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(plan.specs()), desc="trials", unit="trial", file=sys.stderr)
+
+    def tick(done: int, total: int, result: TrialResult) -> None:
+        if bar is not None:
+            mark = "ok" if result.success else "fail"
+            bar.set_postfix_str(
+                f"{result.method} {result.height_cm:g} cm {result.f_label:g} Hz {mark}"
+            )
+            bar.update(1)
+
+    start = time.perf_counter()
+    try:
+        results = evaluate(
+            plan, sources, config, traces=out / "traces", workers=workers, progress=tick
+        )
+    finally:
+        if bar is not None:
+            bar.close()
+    elapsed = time.perf_counter() - start
+    write_results(out, results)
+    write_json_atomically(
+        out / "settings.json",
+        {
+            "plan": asdict(plan),
+            "sources": {
+                k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(sources).items()
+            },
+            "trial": {
+                "duration_s": config.duration_s,
+                "start_pose_std_rad": config.start_pose_std_rad,
+                "eraser_xy_scatter_m": config.eraser_xy_scatter_m,
+                "board_height_jitter_m": config.board_height_jitter_m,
+                "grasp_angle_rad": config.grasp_angle_rad,
+                "grasp_distance_m": config.grasp_distance_m,
+                "min_stroke_m": config.min_stroke_m,
+            },
+            "wall_time_s": round(elapsed, 2),
+            "vfil": vfil.__version__,
+            "python": platform.python_version(),
+            "numpy": np.__version__,
+            "machine": f"{platform.machine()} {platform.processor()}".strip(),
+        },
+    )
+    return results, elapsed
+
+
+def write_results(out: Path, results: list[TrialResult]) -> None:
+    """results.json, table.md (one Table I per method) and one frequency plot per method."""
+    write_json_atomically(out / "results.json", [r.to_dict() for r in results])
+    methods = [m for m in ("vfil", "cfil", "playback") if any(r.method == m for r in results)]
+    parts = ["# Success rates (Table I layout)", ""]
+    for method in methods:
+        parts += [
+            success_table(results, method),
+            "Achieved wiping frequency, successful trials:",
+            "",
+            frequency_summary(results, method),
+            "",
+        ]
+        frequency_plot(results, method, out / f"frequencies_{method}.png")
+    _write_text_atomically(out / "table.md", "\n".join(parts))
+
+
+def recompute_from_traces(out: Path, config: TrialConfig | None = None) -> list[dict[str, object]]:
+    """Success and frequency of every trial recomputed from its saved trace (a check on results)."""
+    config = config or TrialConfig()
+    rows = []
+    for path in sorted((out / "traces").glob("*.npz")):
+        measured = measure(TrialTrace.load(path), config)
+        rows.append({"trace": path.name, **measured})
+    return rows

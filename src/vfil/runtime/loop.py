@@ -1,0 +1,129 @@
+"""The autonomous control loop: it owns the clock and runs the follower against a leader source.
+
+Every control period (ts = 2 ms): read the follower's encoders, update its observers, ask the
+leader source for the reference (a model steps on the scheduler's clock inside it), compute the
+same 4-channel torque as in teleoperation, command it, and advance the robot. On a simulated
+robot the loop runs as fast as it can; in real-time mode it paces itself to the wall clock, runs
+the model on another thread and counts overruns.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from vfil.control.bilateral import FollowerController
+from vfil.control.joint import JointState
+from vfil.robot.interface import Arm
+from vfil.runtime.leaders import LeaderSource, PolicyError
+
+StepHook = Callable[[int, JointState, JointState], None]
+
+
+class RobotClock:
+    """What the loop needs of a robot: the follower arm and a way to advance one period."""
+
+    follower: Arm
+    control_period_s: float
+
+    def step(self) -> None:  # pragma: no cover - an interface
+        """Advances one control period."""
+        raise NotImplementedError
+
+
+@dataclass
+class LoopStats:
+    """What a run of the loop did: steps, wall time, overruns, and why it stopped early."""
+
+    control_steps: int
+    wall_time_s: float
+    simulated_time_s: float
+    overruns: int
+    worst_step_s: float
+    failure: str | None = None
+
+    @property
+    def real_time_factor(self) -> float:
+        """Simulated seconds per wall second."""
+        return self.simulated_time_s / self.wall_time_s if self.wall_time_s > 0 else float("inf")
+
+
+class AutonomousLoop:
+    """Runs a follower under its 4-channel controller toward a leader source, for n periods."""
+
+    def __init__(
+        self, robot: RobotClock, controller: FollowerController, leader: LeaderSource
+    ) -> None:
+        self.robot = robot
+        self.controller = controller
+        self.leader = leader
+        self.control_period_s = robot.control_period_s
+
+    def run(
+        self, n_steps: int, on_step: StepHook | None = None, realtime: bool = False
+    ) -> LoopStats:
+        """Runs ``n_steps`` control periods; ``on_step(k, follower_state, command)`` after each.
+
+        A model failure (non-finite output, refused input) stops the loop, puts the follower in
+        its safe hold and is reported in :attr:`LoopStats.failure`.
+        """
+        follower = self.robot.follower
+        ctrl = self.controller
+        ts = self.control_period_s
+        state = ctrl.observe(follower.read_joint_angles())
+        self.leader.start(state)
+        overruns = 0
+        worst = 0.0
+        start = time.perf_counter()
+        deadline = start
+        failure = None
+        k = 0
+        try:
+            for k in range(n_steps):
+                tick = time.perf_counter()
+                if k:
+                    state = ctrl.observe(follower.read_joint_angles())
+                try:
+                    command = self.leader.command(k, state)
+                    torque = ctrl.command(command)
+                except (PolicyError, ValueError) as exc:
+                    failure = f"t={k * ts:.3f} s: {exc}"
+                    follower.hold()
+                    self.robot.step()
+                    break
+                follower.command_joint_torques(torque)
+                self.robot.step()
+                if on_step is not None:
+                    on_step(k, state, command)
+                took = time.perf_counter() - tick
+                worst = max(worst, took)
+                if realtime:
+                    deadline += ts
+                    now = time.perf_counter()
+                    if now > deadline:
+                        overruns += 1
+                        deadline = now  # do not try to catch up: a late step stays late
+                    else:
+                        time.sleep(max(0.0, deadline - now - 2e-4))
+                        while time.perf_counter() < deadline:  # spin the last 0.2 ms
+                            pass
+        finally:
+            self.leader.close()
+        steps_done = k + 1 if failure is None else k
+        late = getattr(self.leader, "late_model_steps", 0)
+        return LoopStats(
+            control_steps=steps_done,
+            wall_time_s=time.perf_counter() - start,
+            simulated_time_s=steps_done * ts,
+            overruns=overruns + late,
+            worst_step_s=worst,
+            failure=failure,
+        )
+
+
+def follower_state_vector(state: JointState) -> np.ndarray:
+    """θ, ω, τ of one arm as one (21,) vector (rad, rad/s, N·m)."""
+    return np.concatenate([state.theta, state.omega, state.tau])

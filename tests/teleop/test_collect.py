@@ -1,0 +1,112 @@
+"""Collecting a set: the plan, parallel collection into a dataset, inspect and plot-demos."""
+
+import json
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from vfil.cli import main
+from vfil.data import open_dataset
+from vfil.teleop.collect import CollectionPlan, collect_to_directory, parse_list
+from vfil.teleop.demonstration import CollectionConfig
+
+
+def test_default_plan_is_the_papers_18():
+    specs = CollectionPlan().specs()
+    assert len(specs) == 18
+    combos = {(s.f_label_hz, s.board_height_m) for s in specs}
+    assert combos == {(f, h) for f in (0.4, 0.6, 0.8) for h in (0.10, 0.15)}
+    assert len({s.seed for s in specs}) == 18
+    assert CollectionPlan().specs() == specs  # reproducible from the base seed
+    assert CollectionPlan(seed=1).specs() != specs
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"frequencies_hz": (0.4, -0.6)}, "frequencies"),
+        ({"heights_m": (0.5,)}, "heights"),
+        ({"repeats": 0}, "repeats"),
+        ({"seed": -1}, "seed"),
+    ],
+)
+def test_plan_refuses_bad_values(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        CollectionPlan(**kwargs)
+
+
+def test_parse_list():
+    assert parse_list("10, 15", "heights-cm", 0.01) == pytest.approx((0.10, 0.15))
+    with pytest.raises(ValueError, match="comma-separated"):
+        parse_list("ten", "heights-cm")
+
+
+@pytest.fixture(scope="module")
+def small_dataset(tmp_path_factory):
+    """Two short demonstrations collected by two worker processes."""
+    out = tmp_path_factory.mktemp("demos")
+    config = CollectionConfig()
+    short = replace(config, operator=replace(config.operator, trial_s=16.0))
+    plan = CollectionPlan(frequencies_hz=(0.8,), heights_m=(0.10, 0.15), repeats=1, seed=3)
+    episodes, _ = collect_to_directory(out, plan, short, workers=2, show_progress=False)
+    return out, episodes
+
+
+def test_parallel_collection_writes_a_valid_dataset(small_dataset):
+    out, episodes = small_dataset
+    index = open_dataset(out)
+    assert len(index) == 2
+    assert index.extra["seed"] == 3
+    loaded = index.load_all()
+    assert loaded == episodes
+    assert [e.meta.board_height_m for e in loaded] == [0.10, 0.15]
+    assert loaded[0].ground_truth.operator_target is not None  # the operator's trace travels
+
+
+def test_inspect_json_reports_success_and_frequency(small_dataset, capsys):
+    out, _ = small_dataset
+    assert main(["inspect", str(out), "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    assert [r["board_height_cm"] for r in rows] == [10.0, 15.0]
+    for r in rows:
+        assert r["success"] is True
+        assert r["samples"] == 8000
+        assert abs(r["measured_frequency_hz"] - 0.8) / 0.8 < 0.05
+
+
+def test_inspect_table_and_plot_demos(small_dataset, tmp_path, capsys):
+    out, _ = small_dataset
+    assert main(["inspect", str(out)]) == 0
+    assert "2/2 succeed" in capsys.readouterr().out
+    assert main(["plot-demos", str(out), "--episode", "1", "--out", str(tmp_path)]) == 0
+    for name in ("demo_001.png", "demo_frequencies.png"):
+        assert (tmp_path / name).read_bytes()[:4] == b"\x89PNG"
+    assert main(["plot-demos", str(out), "--episode", "5"]) == 2
+
+
+def test_inspect_names_a_broken_file(small_dataset, tmp_path, capsys):
+    import shutil
+
+    broken = tmp_path / "broken"
+    shutil.copytree(small_dataset[0], broken)
+    victim = sorted(broken.glob("episodes-*/episode_001.h5"))[0]
+    data = bytearray(victim.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    victim.write_bytes(bytes(data))
+    assert main(["inspect", str(broken)]) == 2
+    err = capsys.readouterr().err
+    assert "episode_001.h5" in err
+
+
+@pytest.mark.slow
+def test_default_collection_all_succeed_at_their_labels(tmp_path, capsys):
+    """The issue's acceptance run: `vfil collect` with defaults, then `vfil inspect --json`."""
+    assert main(["collect", "--out", str(tmp_path), "--quiet"]) == 0
+    capsys.readouterr()
+    assert main(["inspect", str(tmp_path), "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    assert len(rows) == 18
+    assert all(r["success"] for r in rows)
+    errors = np.array([abs(r["frequency_error_percent"]) for r in rows])
+    assert (errors < 5.0).all(), errors
