@@ -170,6 +170,24 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 _DEFAULT_METHODS = "vfil,cfil,playback"
 
 
+def _cmd_reproduce(args: argparse.Namespace) -> int:
+    from vfil.eval.reproduce import ReproduceConfig, reproduce
+
+    report = reproduce(
+        ReproduceConfig(
+            out=Path(args.out),
+            preset=args.preset,
+            seed=args.seed,
+            trials=args.trials,
+            workers=args.workers,
+            show_progress=not args.quiet,
+        )
+    )
+    print(report.read_text())
+    print(f"report: {report}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every subcommand."""
     parser = argparse.ArgumentParser(
@@ -276,6 +294,33 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ev.add_argument("--quiet", action="store_true", help="no progress bar")
     ev.set_defaults(func=_cmd_evaluate)
+
+    from vfil.train.commands import add_train_parser, add_validate_parser
+
+    add_train_parser(sub)
+    add_validate_parser(sub)
+
+    rep = sub.add_parser(
+        "reproduce",
+        help="the main job: collect, train VFIL and CFIL, evaluate, write report.md",
+        description="Collects the 18 demonstrations, trains F2FL by VFIL and by CFIL, runs the "
+        "paper's protocol for VFIL, CFIL and playback, and writes DIR/report.md with Table I "
+        "for each method, the achieved-frequency plots and the settings (preset, seeds, "
+        "software versions, machine). The quick preset takes about 20 minutes on 2 cores; "
+        "--preset paper uses the published model size (a GPU is advisable).",
+    )
+    rep.add_argument("--out", required=True, help="output directory")
+    rep.add_argument(
+        "--preset",
+        default="quick",
+        choices=("quick", "paper", "smoke"),
+        help="model and training preset (default quick)",
+    )
+    rep.add_argument("--seed", type=int, default=0, help="base seed of everything (default 0)")
+    rep.add_argument("--trials", type=int, default=5, help="trials per cell (default 5)")
+    rep.add_argument("--workers", type=int, default=None, help="processes (default: cores)")
+    rep.add_argument("--quiet", action="store_true", help="no progress bars")
+    rep.set_defaults(func=_cmd_reproduce)
     return parser
 
 

@@ -1,27 +1,59 @@
 """Fast single-step F2FL inference for the runtime: raw (22,) in, raw (42,) out, state kept.
 
-How it is fast (batch 1, one thread; `python benchmarks/inference.py` measures all of this):
+Latency versus work. At batch 1 every layer is a matrix–vector product whose weights are read
+once per step, so a step is bound by streaming the weights (8 × 200: ≈ 9.7 MB float32) from
+cache. Half of those products, the recurrent half W_hh·h_{t−1} + b of every layer, depend only
+on the previous step's state, so `prepare()` computes them right after a step, off the critical
+path (the runtime has a whole model period, 17–120 ms, between steps); a prepared `step()` then
+reads only the W_ih blocks (≈ 4.5 MB). prepare() moves work, it does not remove it: step +
+prepare costs what a full step costs. Without prepare(), step() calls it itself, so both ways
+run the same float operations on the same buffers and give bit-identical outputs (tested).
 
-- Batch 1 makes every layer a matrix–vector product whose weights are read once per step, so a
-  step is bound by streaming the weights (8 × 200: ≈ 9.7 MB float32) from cache. On the 2-core
-  dev machine the L GEMVs alone take 0.36–0.39 ms (≈ 26 GB/s, one core); this step takes
-  0.43–0.46 ms median, ≈ 1.2 × that floor, against nn.LSTM one step ≈ 2.0–2.2 ms (4.7 × slower)
-  and a loop of nn.LSTMCell ≈ 0.74–0.79 ms. For 3 × 64: ≈ 20 µs against ≈ 305 µs.
-- Weights are pre-extracted once into one contiguous float32 block; per layer one GEMV of
-  [W_ih | b | W_hh] @ [x; 1; h] gives all four gates, bias included (no separate add).
-- All activations live in one preallocated buffer laid out [x | 1 | h_0 | 1 | h_1 | … | h_{L−1}],
-  so layer l's GEMV operand [h_{l−1}; 1; h_l] is a contiguous view and the new h_l is written
-  in place (nothing is copied or allocated per layer).
+Measured with `python benchmarks/inference.py` (one thread; 2-core KVM Xeon, Sapphire Rapids,
+2 MB L2 per core; numpy 2.4.6 / OpenBLAS 0.3.31, torch 2.13.0; another job was running on the
+other core, so medians moved ±10 % between runs while ratios within a run held), median µs:
+
+                                     8 × 200 (paper)         3 × 64 (quick)
+                                     warm    L2 flushed      warm    L2 flushed
+    prepared step (the latency)       208       235           14        52
+    prepare() (moved off the path)    185       200            4.2      23
+    step + prepare (the work)         389       437           18        64
+    full step, no prepare()           388       434           18        65
+    nn.LSTM, 1 step eager            1758      2077          241       473
+    nn.LSTMCell loop                  583       825           86       277
+    GEMV floor, W_ih only             159       170            2.8      19
+    GEMV floor, all fused             334       365            4.6      24
+
+"L2 flushed" (--flush-mb 32) writes 32 MiB before each timed call, as the rest of a control
+period would; for the small model the warm numbers are optimistic. Against nn.LSTM (1e-5
+required): max |Δ|/σ = 1.9e-8 (paper), 3.0e-8 (quick) over 256 steps.
+
+How the step is fast:
+
+- Weights are pre-extracted once, transposed (inputs × outputs, C order) so each GEMV is v @ M
+  (OpenBLAS gemv_n): against M @ v, ≈ 9 vs 13 µs for an 800 × 200 product in L2, 1–3 % on the
+  paper step (streamed from L3), 5–10 % on the quick one. The step's blocks [W_ih^T; r] of all
+  layers lie back to back in one block, prepare()'s [b; W_hh^T] in another.
+- prepare() writes r = [1 | h] @ [b; W_hh^T] into the last row of [W_ih^T; r], so the step's
+  one GEMV [x | 1] @ [W_ih^T; r] per layer adds the recurrent half and the bias for free; the
+  FC bias is a row of its matrix the same way.
+- All operands live in one buffer [z | 1 | h_0 | 1 | h_1 | … | 1 | h_{L−1} | 1], so
+  [z | 1], [h_{l−1} | 1] (step) and [1 | h_l] (prepare) are contiguous views and the new h_l
+  is written in place (nothing is copied or allocated per layer).
 - Gate rows are reordered to (i, f, o, g) and the i, f, o rows pre-scaled by ½ (exact in binary),
   so one tanh over all 4H gates, then ·½ and +½ on the first 3H, gives sigmoid(z) = ½·tanh(z/2)
-  + ½ for i, f, o: 8 ufunc calls per layer in all, none allocating.
-- numpy ufuncs with `out=` (≈ 0.3 µs each) beat the same algorithm in preallocated torch
-  tensors with torch.addmv and in-place ops (≈ 0.60–0.64 ms for 8 × 200, ≈ 54 µs for 3 × 64);
-  np.dot (OpenBLAS) and torch.mv (MKL) GEMVs alone measured the same. At these sizes OpenBLAS
-  runs the GEMV on one thread (process CPU time = wall time).
-- Tried and dropped: float64 (twice the bytes, ≈ 2 × slower); all W_hh·h products first, back to
-  back, then the W_ih·x ones (more calls, no faster); float16/bfloat16 weights (would halve the
-  bytes but miss the 1e-5 agreement with the float32 batch model).
+  + ½; c_l is stored right after the g gates, so (i, f)·(g, c) is one call: 8 numpy calls per
+  layer (≈ 0.25–0.5 µs each), none allocating. prepare() also snapshots (h, c) for the error
+  path, so the step itself copies nothing.
+- Errors: the input is checked before any work (the prepared part is untouched); a non-finite
+  output restores (h, c) from the snapshot, from which r was computed, so r stays valid.
+- Not thread-safe: call prepare() from the thread that calls step() (numpy releases the GIL in
+  BLAS, so a concurrent prepare() would race with a step).
+- Tried and dropped: float64 (twice the bytes, ≈ 2 × slower); float16/bfloat16 weights (would
+  halve the bytes but miss the 1e-5 agreement with the float32 batch model); the same algorithm
+  in preallocated torch tensors with torch.addmv (≈ 0.60–0.64 ms for the old full step at
+  8 × 200: more per-call overhead than numpy ufuncs with out=); one batched np.matmul over the
+  layers in prepare() (same time and bits as the loop of np.dot).
 """
 
 from __future__ import annotations
@@ -140,7 +172,7 @@ class StepPolicy:
         self._fc_in = inputs[-1]
         self._layers = [
             (
-                w_in[layer],  # (n_in | H) + 1, 4H
+                w_in[layer],  # (n_in + 1 or H + 1, 4H)
                 inputs[layer],  # [x | 1] or [h_{l−1} | 1], h_{l−1} already the new one
                 g[: 4 * hid],  # i, f, o, g pre-activations, then activations
                 g[: 3 * hid],  # i, f, o

@@ -139,9 +139,15 @@ class ModelLeader:
 
     def _step_policy(self, x: np.ndarray) -> np.ndarray:
         try:
-            return self.policy.step(x)
+            y = self.policy.step(x)
         except ValueError as exc:  # StepPolicy refuses non-finite inputs/outputs this way
             raise PolicyError(str(exc)) from exc
+        prepare = getattr(self.policy, "prepare", None)
+        if prepare is not None:
+            # Precompute the recurrent half of the next step now, while the command is held, so
+            # that the next step's latency is only the input half (see vfil.model.step).
+            prepare()
+        return y
 
     def _collect(self) -> np.ndarray | None:
         pending = self._pending

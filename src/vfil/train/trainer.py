@@ -33,9 +33,7 @@ import hashlib
 import io
 import json
 import math
-import os
 import sys
-import tempfile
 import time
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -50,7 +48,7 @@ from safetensors.torch import load as safetensors_load
 from safetensors.torch import save as safetensors_save
 from tqdm import tqdm
 
-from vfil.data import MANIFEST_NAME, DatasetError, DatasetIndex, open_dataset
+from vfil.data import DatasetError, DatasetIndex
 from vfil.data.normalization import NormalizationConfig
 from vfil.model import (
     F2FL,
@@ -73,6 +71,14 @@ from vfil.train.sequences import (
     scale_sequences,
     sequences_for_demos,
     split_demonstrations,
+)
+from vfil.train.storage import (
+    ResumeMismatchError,
+    TrainingError,
+    dataset_digest,
+    json_bytes,
+    open_training_dataset,
+    write_atomic,
 )
 
 __all__ = [
@@ -101,17 +107,8 @@ LOSS_PNG = "loss.png"
 CSV_COLUMNS = ("epoch", "train_loss", "val_loss", "lr", "wall_s")
 _OPT_PREFIX = "optimizer-"
 _OPT_SUFFIX = ".safetensors"
-_TMP_PREFIX = ".tmp-"
 _VAL_BATCH = 64  # validation batch size: no gradients, so bigger batches cost little memory
 _FOLLOWER_INPUTS = slice(0, INPUT_SIZE - 1)  # noise goes on follower θ ω τ, never the label
-
-
-class TrainingError(ValueError):
-    """Training cannot start or continue: bad dataset, empty split, bad run directory."""
-
-
-class ResumeMismatchError(TrainingError):
-    """``--resume`` was asked for a run whose method, config or dataset differ from now."""
 
 
 # ================================================================================ config
@@ -240,7 +237,7 @@ class TrainConfig:
             batch_size=8,
             learning_rate=3e-3,
             patience=12,
-            threads=2,
+            threads=1,
         )
 
     @classmethod
@@ -316,65 +313,6 @@ def epoch_seed(seed: int, epoch: int) -> int:
 
 
 # ================================================================================ files
-
-
-def _fsync_dir(directory: Path) -> None:
-    """Flushes a directory entry to disk where the OS allows it."""
-    with contextlib.suppress(OSError):
-        fd = os.open(directory, os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
-
-
-def _write_atomic(path: Path, data: bytes) -> None:
-    """Writes bytes to ``path`` via a same-directory temp file, fsync and os.replace."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp_name = tempfile.mkstemp(dir=path.parent, prefix=f"{_TMP_PREFIX}{path.name}.")
-    tmp = Path(tmp_name)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            tmp.unlink()
-        raise
-    _fsync_dir(path.parent)
-
-
-def _json_bytes(doc: Any) -> bytes:
-    """Returns indented strict JSON (no NaN) as UTF-8 bytes with a final newline."""
-    return (json.dumps(doc, indent=2, allow_nan=False) + "\n").encode("utf-8")
-
-
-def dataset_digest(data_dir: str | Path) -> str:
-    """Returns the SHA-256 hex of a dataset's manifest (which lists every file's SHA-256)."""
-    return hashlib.sha256((Path(data_dir) / MANIFEST_NAME).read_bytes()).hexdigest()
-
-
-def _open_dataset(data_dir: str | Path) -> DatasetIndex:
-    """Opens a dataset directory, turning its errors into a TrainingError with a hint."""
-    path = Path(data_dir)
-    if not path.exists():
-        raise TrainingError(
-            f"dataset directory {path} does not exist (record one with `vfil collect --out {path}`)"
-        )
-    if not (path / MANIFEST_NAME).is_file():
-        raise TrainingError(
-            f"{path} is not a dataset: it has no {MANIFEST_NAME} "
-            f"(record one with `vfil collect --out {path}`)"
-        )
-    try:
-        index = open_dataset(path)
-    except DatasetError as e:
-        raise TrainingError(f"cannot open dataset {path}: {e}") from e
-    if len(index) == 0:
-        raise TrainingError(f"dataset {path} has no demonstrations")
-    return index
 
 
 # ================================================================================ run info
@@ -533,7 +471,7 @@ class TrainResult:
     monitor: str
     """"val_loss", or "train_loss" when no demonstration is held out."""
     stop_reason: str
-    """"early_stopping", "max_epochs" (or "already_complete" when resuming a finished run)."""
+    """"early_stopping", "max_epochs", "session_limit" or "already_complete" (nothing to do)."""
     wall_s: float
     """Wall time of this session, s (setup included)."""
     setup_s: float
@@ -721,19 +659,29 @@ def train(
     *,
     resume: bool = False,
     progress: bool = True,
+    session_epochs: int | None = None,
 ) -> TrainResult:
     """Trains F2FL on ``data_dir`` by ``method`` into ``run_dir``; see the module docstring.
+
+    ``session_epochs`` ends this call after that many epochs (stop reason "session_limit")
+    without finishing the run, which ``resume=True`` then continues.
 
     Raises TrainingError (a ValueError) for a missing dataset, an empty split, a run
     directory that already holds a run (without ``resume``) or a resume mismatch.
     """
     t_start = time.perf_counter()
     method = check_method(method)
+    if session_epochs is not None and (
+        isinstance(session_epochs, bool)
+        or not isinstance(session_epochs, int)
+        or session_epochs < 1
+    ):
+        raise ValueError(f"session_epochs must be an integer ≥ 1 or None, got {session_epochs!r}")
     if not isinstance(config, TrainConfig):
         raise TypeError(f"config must be a TrainConfig, got {type(config).__name__}")
     run_path = Path(run_dir)
     data_path = Path(data_dir).resolve()
-    index = _open_dataset(data_path)
+    index = open_training_dataset(data_path)
     try:
         split = split_demonstrations(
             [e.f_label_hz for e in index.entries],
@@ -814,9 +762,6 @@ def train(
                 history=tuple(history),
                 split=split,
             )
-        if not resume or not has_run:
-            run_path.mkdir(parents=True, exist_ok=True)
-            _write_atomic(run_path / RUN_FILE, _json_bytes(info.to_dict()))
 
         # ------------------------------------------------------------- data
         try:
@@ -837,6 +782,9 @@ def train(
         train_seqs = scale_sequences(train_raw, scaler)
         val_seqs = scale_sequences(val_raw, scaler)
         del episodes, train_raw, val_raw
+        if not has_run:  # only now that the data are known to be usable
+            run_path.mkdir(parents=True, exist_ok=True)
+            write_atomic(run_path / RUN_FILE, json_bytes(info.to_dict()))
         setup_s = time.perf_counter() - t_start
 
         base_extra = {
@@ -856,6 +804,7 @@ def train(
 
         # ------------------------------------------------------------- loop
         wall_before = history[-1]["wall_s"] if history else 0.0
+        session_end = ""
         t_loop = time.perf_counter()
         bar = tqdm(
             total=config.max_epochs,
@@ -909,7 +858,7 @@ def train(
                         "stop_reason": stop_reason,
                     },
                 )
-                _write_atomic(run_path / LOSS_CSV, _csv_bytes(history))
+                write_atomic(run_path / LOSS_CSV, _csv_bytes(history))
                 _plot_losses(
                     history,
                     run_path / LOSS_PNG,
@@ -925,6 +874,9 @@ def train(
                 )
                 if stop_reason:
                     break
+                if session_epochs is not None and epoch - start_epoch >= session_epochs:
+                    session_end = "session_limit"
+                    break
         finally:
             bar.close()
 
@@ -936,7 +888,7 @@ def train(
         best_epoch=best_epoch,
         best_loss=best_loss,
         monitor=monitor,
-        stop_reason=stop_reason,
+        stop_reason=stop_reason or session_end,
         wall_s=time.perf_counter() - t_start,
         setup_s=setup_s,
         history=tuple(history),
@@ -957,7 +909,7 @@ def _save_last(
     blob = _optimizer_blob(optimizer)
     digest = hashlib.sha256(blob).hexdigest()
     name = f"{_OPT_PREFIX}{digest[:16]}{_OPT_SUFFIX}"
-    _write_atomic(directory / name, blob)
+    write_atomic(directory / name, blob)
     state = dict(trainer_state)
     best = state["best_loss"]
     state["best_loss"] = None if not math.isfinite(best) else best

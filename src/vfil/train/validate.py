@@ -18,7 +18,6 @@ scaler's units (the training loss's units) as one summary number.
 
 from __future__ import annotations
 
-import json
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -37,14 +36,14 @@ from vfil.train.sequences import (
     TrainingSequence,
     build_sequences,
 )
-from vfil.train.trainer import (
+from vfil.train.storage import (
     TrainingError,
-    _json_bytes,
-    _open_dataset,
-    _write_atomic,
     dataset_digest,
-    load_run_checkpoint,
+    json_bytes,
+    open_training_dataset,
+    write_atomic,
 )
+from vfil.train.trainer import load_run_checkpoint
 
 __all__ = [
     "ChannelErrors",
@@ -339,7 +338,7 @@ def validate_run(
     run_path = Path(run_dir)
     info, ckpt = load_run_checkpoint(run_path, checkpoint)
     data_path = Path(info.dataset_path if data_dir is None else data_dir)
-    index = _open_dataset(data_path)
+    index = open_training_dataset(data_path)
     same_data = dataset_digest(data_path) == info.dataset_sha256
     if isinstance(demos, str):
         if demos not in ("val", "train", "all"):
@@ -438,10 +437,5 @@ def validate_run(
         json_path=str(out_path / "validation.json"),
         extra={"sequences": len(all_seqs), "input_size": INPUT_SIZE, "output_size": OUTPUT_SIZE},
     )
-    _write_atomic(out_path / "validation.json", _json_bytes(report.to_dict()))
+    write_atomic(out_path / "validation.json", json_bytes(report.to_dict()))
     return report
-
-
-def load_report_json(path: str | Path) -> dict[str, Any]:
-    """Returns a validation.json document."""
-    return json.loads(Path(path).read_text(encoding="utf-8"))

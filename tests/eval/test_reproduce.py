@@ -1,0 +1,71 @@
+"""`vfil reproduce --preset smoke`: the whole pipeline, and the files and schema it writes."""
+
+import json
+
+import pytest
+
+from vfil.cli import main
+from vfil.data import open_dataset
+
+
+@pytest.fixture(scope="module")
+def smoke_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("reproduce")
+    assert main(["reproduce", "--out", str(out), "--preset", "smoke", "--quiet"]) == 0
+    return out
+
+
+def test_demonstrations_are_a_valid_dataset(smoke_run):
+    index = open_dataset(smoke_run / "demos")
+    assert len(index) == 3
+    assert sorted(e.f_label_hz for e in index) == [0.4, 0.6, 0.8]
+
+
+def test_both_methods_trained_with_checkpoints_and_logs(smoke_run):
+    for method in ("vfil", "cfil"):
+        run = smoke_run / "runs" / method
+        assert (run / "best" / "checkpoint.json").is_file()
+        assert (run / "loss.csv").read_text().startswith("epoch,train_loss,val_loss")
+        assert (run / "loss.png").read_bytes()[:4] == b"\x89PNG"
+        extra = json.loads((run / "best" / "checkpoint.json").read_text())["extra"]
+        assert extra["method"] == method
+
+
+def test_results_json_schema(smoke_run):
+    records = json.loads((smoke_run / "eval" / "results.json").read_text())
+    assert {r["method"] for r in records} == {"vfil", "cfil", "playback"}
+    assert len(records) == 6  # 3 methods x 1 height x 2 labels x 1 trial
+    types = {
+        "method": str,
+        "height_cm": float,
+        "f_label": float,
+        "trial": int,
+        "seed": int,
+        "success": bool,
+    }
+    for r in records:
+        for key, kind in types.items():
+            assert isinstance(r[key], kind), (key, r[key])
+        assert r["achieved_frequency_hz"] is None or isinstance(r["achieved_frequency_hz"], float)
+    traces = sorted(p.name for p in (smoke_run / "eval" / "traces").glob("*.npz"))
+    assert len(traces) == 6
+
+
+def test_tables_plots_and_report(smoke_run):
+    table = (smoke_run / "eval" / "table.md").read_text()
+    for title in ("(VFIL)", "baseline, CFIL)", "Playback"):
+        assert title in table
+    assert table.count("\n| Total | ") == 3  # the Total row of each method's table
+    for method in ("vfil", "cfil", "playback"):
+        assert (smoke_run / "eval" / f"frequencies_{method}.png").read_bytes()[:4] == b"\x89PNG"
+    report = (smoke_run / "report.md").read_text()
+    for needle in (
+        "## Success rates",
+        "## Settings",
+        "preset: `smoke`",
+        "torch",
+        "mujoco",
+        "eval/frequencies_vfil.png",
+        "## Wall time",
+    ):
+        assert needle in report

@@ -1,0 +1,145 @@
+"""Algorithm 2 in the loop: when the model steps, what it is sent, when its output is applied."""
+
+import numpy as np
+import pytest
+import torch
+
+from vfil.control.joint import JointState
+from vfil.model import F2FL, ChannelScaler, ModelConfig, StepPolicy
+from vfil.runtime.leaders import ModelLeader, PlaybackLeader, PolicyError
+
+
+class Recording:
+    """The real smoke-size model, remembering what it was given and what it answered."""
+
+    def __init__(self, seed: int = 0) -> None:
+        torch.manual_seed(seed)
+        rng = np.random.default_rng(seed)
+        scaler = ChannelScaler.fit(rng.normal(size=(200, 22)), rng.normal(size=(200, 42)))
+        self.policy = StepPolicy(F2FL(ModelConfig.preset("smoke")), scaler)
+        self.inputs: list[np.ndarray] = []
+        self.outputs: list[np.ndarray] = []
+
+    def reset(self) -> None:
+        self.policy.reset()
+
+    def step(self, x: np.ndarray) -> np.ndarray:
+        y = self.policy.step(x)
+        self.inputs.append(x.copy())
+        self.outputs.append(y.copy())
+        return y
+
+
+def follower(k: int) -> JointState:
+    t = 0.002 * k
+    theta = np.sin(t + np.arange(7))
+    return JointState(theta, np.cos(t + np.arange(7)), 0.1 * theta)
+
+
+@pytest.mark.parametrize("f_hz", [0.2, 0.6, 1.4])
+def test_output_of_step_k_is_applied_at_step_k_plus_1_and_held_between(f_hz):
+    model = Recording()
+    leader = ModelLeader(model, "vfil", f_hz)
+    leader.start(follower(0))
+    commands = [leader.command(k, follower(k)) for k in range(3000)]
+    steps = leader.model_step_control_steps
+    assert steps[0] == 0 and len(steps) == len(model.outputs)
+    # Before the first output is due, the follower holds its start.
+    for k in range(steps[1]):
+        np.testing.assert_array_equal(commands[k].theta, follower(0).theta)
+        np.testing.assert_array_equal(commands[k].omega, 0.0)
+    for j in range(1, len(steps) - 1):
+        expected = model.outputs[j - 1]
+        for k in (steps[j], (steps[j] + steps[j + 1] - 1) // 2, steps[j + 1] - 1):
+            np.testing.assert_allclose(commands[k].theta, expected[21:28])
+            np.testing.assert_allclose(commands[k].tau, expected[35:42])
+    # Never earlier: the control step before step j still carries output j − 2.
+    j = 5
+    np.testing.assert_allclose(commands[steps[j] - 1].theta, model.outputs[j - 2][21:28])
+
+
+@pytest.mark.parametrize("f_hz", [0.2, 1.0, 1.4])
+def test_velocity_scaling_both_ways(f_hz):
+    model = Recording()
+    leader = ModelLeader(model, "vfil", f_hz)
+    leader.start(follower(0))
+    commands = [leader.command(k, follower(k)) for k in range(2000)]
+    steps = leader.model_step_control_steps
+    f0 = 0.6
+    for j, k in enumerate(steps[:10]):
+        x = model.inputs[j]
+        np.testing.assert_allclose(x[7:14], follower(k).omega * f0 / f_hz)  # into the model
+        np.testing.assert_allclose(x[0:7], follower(k).theta)
+        np.testing.assert_allclose(x[14:21], follower(k).tau)
+        assert x[21] == f_hz  # the label
+    y = model.outputs[3]
+    np.testing.assert_allclose(commands[steps[4]].omega, y[28:35] * f_hz / f0)  # out of it
+
+
+def test_cfil_steps_at_25_hz_without_velocity_scaling():
+    model = Recording()
+    leader = ModelLeader(model, "cfil", 1.4)
+    leader.start(follower(0))
+    for k in range(1000):
+        leader.command(k, follower(k))
+    np.testing.assert_array_equal(np.diff(leader.model_step_control_steps), 20)
+    np.testing.assert_allclose(model.inputs[3][7:14], follower(60).omega)
+    assert model.inputs[3][21] == 1.4
+
+
+@pytest.mark.parametrize(("f_hz", "expected"), [(0.2, 333.3), (0.6, 1000), (1.4, 2333.3)])
+def test_vfil_model_steps_in_40_s(f_hz, expected):
+    leader = ModelLeader(Recording(), "vfil", f_hz)
+    leader.start(follower(0))
+    for k in range(20_000):
+        leader.command(k, follower(k))
+    assert abs(len(leader.model_step_control_steps) - expected) <= 1
+
+
+def test_threaded_model_gives_the_same_commands():
+    a, b = Recording(), Recording()
+    sync = ModelLeader(a, "vfil", 1.0)
+    threaded = ModelLeader(b, "vfil", 1.0, threaded=True)
+    sync.start(follower(0))
+    threaded.start(follower(0))
+    try:
+        for k in range(600):
+            ca, cb = sync.command(k, follower(k)), threaded.command(k, follower(k))
+            np.testing.assert_array_equal(ca.theta, cb.theta)
+    finally:
+        threaded.close()
+
+
+def test_decode_refuses_non_finite_or_misshapen_outputs():
+    leader = ModelLeader(Recording(), "vfil", 0.6)
+    leader.start(follower(0))
+    with pytest.raises(PolicyError, match="not finite"):
+        leader.decode(np.full(42, np.nan))
+    with pytest.raises(PolicyError, match="shape"):
+        leader.decode(np.zeros(41))
+
+
+@pytest.mark.parametrize(("method", "f_hz"), [("vfil", 0.0), ("vfil", -1.0), ("nope", 0.6)])
+def test_model_leader_refuses_bad_settings(method, f_hz):
+    with pytest.raises(ValueError):
+        ModelLeader(Recording(), method, f_hz)
+
+
+def test_playback_scales_time_and_velocity():
+    n = 5000  # 10 s at 500 Hz
+    t = np.arange(n) / 500.0
+    theta = np.tile(np.sin(2 * np.pi * 0.6 * t)[:, None], (1, 7))
+    omega = np.tile((2 * np.pi * 0.6 * np.cos(2 * np.pi * 0.6 * t))[:, None], (1, 7))
+    tau = np.zeros((n, 7))
+    pb = PlaybackLeader(theta, omega, tau, 500.0, frequency_hz=1.2, loop_s=(2.0, 2.0 + 4 / 0.6))
+    k = 400  # 0.8 s of trial = 1.6 s of recording
+    c = pb.command(k, follower(k))
+    np.testing.assert_allclose(c.theta, np.sin(2 * np.pi * 0.6 * 1.6), atol=1e-4)
+    np.testing.assert_allclose(
+        c.omega, 2.0 * 2 * np.pi * 0.6 * np.cos(2 * np.pi * 0.6 * 1.6), rtol=1e-3
+    )
+    # Past the end it loops over whole periods of the wiping segment: same phase.
+    late = pb.command(6000, follower(0))  # 12 s of trial = 24 s of recording
+    np.testing.assert_allclose(late.theta, np.sin(2 * np.pi * 0.6 * 24.0), atol=2e-3)
+    with pytest.raises(ValueError, match="loop_s"):
+        PlaybackLeader(theta, omega, tau, 500.0, 1.0, loop_s=(5.0, 50.0))

@@ -1,0 +1,94 @@
+"""The autonomous loop on the simulated follower: it runs, fails safe, and paces in real time."""
+
+import time
+
+import numpy as np
+import pytest
+
+from vfil.eval.trial import TrialConfig, TrialSpec, trial_rig_config
+from vfil.rig import Rig
+from vfil.runtime.leaders import ModelLeader, PlaybackLeader
+from vfil.runtime.loop import AutonomousLoop
+
+from .test_leaders import Recording
+
+
+def follower_rig() -> Rig:
+    return Rig(trial_rig_config(TrialSpec("vfil", 0.10, 0.6, 0, 1), TrialConfig()))
+
+
+class FailsAt:
+    """The real model, with a fault injected: from model step ``n`` on it answers NaN."""
+
+    def __init__(self, n: int) -> None:
+        self.model = Recording()
+        self.n = n
+        self.calls = 0
+
+    def reset(self) -> None:
+        self.model.reset()
+        self.calls = 0
+
+    def step(self, x: np.ndarray) -> np.ndarray:
+        self.calls += 1
+        y = self.model.step(x)
+        return np.full_like(y, np.nan) if self.calls > self.n else y
+
+
+class Slow(Recording):
+    """The real model taking longer than its model period (as an overloaded machine would)."""
+
+    def step(self, x: np.ndarray) -> np.ndarray:
+        time.sleep(0.06)
+        return super().step(x)
+
+
+def test_loop_runs_the_follower_toward_a_playback():
+    rig = follower_rig()
+    theta0 = rig.sim.follower.read_joint_angles()
+    n = 1500
+    target = theta0 + np.array([0.1, 0.05, -0.05, 0.0, 0.05, 0.0, 0.0])
+    ramp = np.linspace(0, 1, n)[:, None]
+    theta = theta0 + ramp * (target - theta0)
+    omega = np.gradient(theta, 1 / 500, axis=0)
+    pb = PlaybackLeader(theta, omega, np.zeros_like(theta), 500.0, 0.6)
+    seen = []
+    stats = AutonomousLoop(rig.sim, rig.follower_controller(), pb).run(
+        n + 250, on_step=lambda k, s, c: seen.append(k)
+    )
+    assert stats.failure is None and stats.control_steps == n + 250 == len(seen)
+    final = rig.sim.ground_truth.joint_angles(rig.sim.follower)
+    np.testing.assert_allclose(final[:6], target[:6], atol=0.01)
+
+
+def test_model_failure_stops_the_loop_and_holds_the_arm():
+    rig = follower_rig()
+    leader = ModelLeader(FailsAt(10), "vfil", 0.6)
+    stats = AutonomousLoop(rig.sim, rig.follower_controller(), leader).run(2000)
+    assert stats.failure is not None and "not finite" in stats.failure
+    assert stats.control_steps < 2000
+    assert rig.sim.follower.holding
+    for _ in range(250):  # the servo's hold catches the moving arm within a fraction of a second
+        rig.sim.step()
+    before = rig.sim.ground_truth.joint_angles(rig.sim.follower)
+    for _ in range(250):  # and then it stays put
+        rig.sim.step()
+    after = rig.sim.ground_truth.joint_angles(rig.sim.follower)
+    assert np.abs(after - before).max() < 2e-3
+
+
+def test_real_time_mode_paces_to_the_wall_clock():
+    rig = follower_rig()
+    leader = ModelLeader(Recording(), "vfil", 0.6, threaded=True)
+    stats = AutonomousLoop(rig.sim, rig.follower_controller(), leader).run(250, realtime=True)
+    assert stats.failure is None
+    assert stats.wall_time_s >= 0.5 - 0.01  # 250 periods of 2 ms
+    assert stats.real_time_factor == pytest.approx(1.0, abs=0.1)
+
+
+def test_real_time_mode_counts_model_overruns():
+    rig = follower_rig()
+    leader = ModelLeader(Slow(), "vfil", 0.6, threaded=True)  # 60 ms per 40 ms model period
+    stats = AutonomousLoop(rig.sim, rig.follower_controller(), leader).run(150, realtime=True)
+    assert leader.late_model_steps >= 1
+    assert stats.overruns >= leader.late_model_steps
