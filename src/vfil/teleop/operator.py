@@ -5,11 +5,13 @@ where it wants its hand and where the leader's encoders say the hand is) and squ
 leader's gripper. It acts on the leader only and feels the board only through the bilateral
 reaction: the force in its own spring. It never reads the follower or the simulator's truth.
 
-One trial (40 s): settle; approach above the eraser (whose place it sees) with the gripper
-open; descend slowly until the felt upward force crosses a threshold — that is how it finds the
-board height — and keep pressing with its target below the contact point; close the gripper;
-then wipe back and forth along y in time with a metronome, one stroke per beat (48, 72, 96 bpm
-⇒ 0.4, 0.6, 0.8 Hz), still pressing. Human-like variability (stroke amplitude, beat timing,
+One trial (40 s): after a brief settle, slide over the eraser (whose place it sees) with the
+gripper opening while descending at a steady pace, until the felt upward force crosses a
+threshold — that is how it finds the board height — and keep pressing with its target below
+the contact point; close the gripper; then wipe back and forth along y in time with a
+metronome, one stroke per beat (48, 72, 96 bpm ⇒ 0.4, 0.6, 0.8 Hz), still pressing. There is
+no pause in the plan: every change of phase follows something the follower feels or does
+(contact, a closed grip), which a model that sees only the follower can learn to react to. Human-like variability (stroke amplitude, beat timing,
 pressing force, start pose, pace) is drawn from the seed.
 """
 
@@ -37,14 +39,14 @@ class OperatorConfig:
     """The operator's habits (SI units). Ranges are what the seed draws from."""
 
     trial_s: float = 40.0
-    settle_s: float = 0.8
-    approach_s: tuple[float, float] = (2.2, 2.8)
-    hover_above_eraser_m: float = 0.03
-    descend_speed_m_s: tuple[float, float] = (0.025, 0.035)
+    settle_s: float = 0.3
+    approach_s: tuple[float, float] = (1.0, 1.4)
+    descent_ramp_s: float = 0.5
+    descend_speed_m_s: tuple[float, float] = (0.03, 0.04)
     contact_threshold_n: float = 2.0
     press_force_n: tuple[float, float] = (3.5, 5.5)
-    press_hold_s: float = 0.8
-    grasp_s: float = 1.0
+    press_hold_s: float = 0.5
+    grasp_s: float = 0.8
     stroke_amplitude_m: tuple[float, float] = (0.035, 0.05)
     beat_jitter_s: float = 0.012
     lead_in_beats: int = 1
@@ -169,26 +171,32 @@ class Operator:
         if self.phase == "settle":
             if t_s >= cfg.settle_s:
                 self._enter("approach", t_s)
-            return self._start, self._start_grip
-        if self.phase == "approach":
-            u = _smoothstep((t_s - self.phase_start_s["approach"]) / draw.approach_s)
-            target = self._start + u * (self._hover - self._start)
-            if u >= 1.0:
-                self._enter("press", t_s)
                 self._descent_start_s = t_s
-            return target, self._start_grip + u * (cfg.gripper_open_rad - self._start_grip)
+            return self._start, self._start_grip
+        if self.contact_height_m is None:
+            # One continuous motion: slide over the eraser while descending at a steady pace,
+            # until the board pushes back harder than the threshold. No pause: every change of
+            # phase is triggered by something the follower feels or does, not by a clock.
+            elapsed = t_s - self._descent_start_s
+            ramp = cfg.descent_ramp_s
+            travelled = (elapsed - ramp / 2 if elapsed > ramp else elapsed * elapsed / (2 * ramp))
+            z = self._start[2] - draw.descend_speed_m_s * travelled
+            u = _smoothstep((t_s - self.phase_start_s["approach"]) / draw.approach_s)
+            xy = self._start[:2] + u * (self._hover[:2] - self._start[:2])
+            grip = self._start_grip + u * (cfg.gripper_open_rad - self._start_grip)
+            if self.phase == "approach" and u >= 1.0:
+                self._enter("press", t_s)
+            if self.felt_force_n[2] > cfg.contact_threshold_n:
+                if self.phase == "approach":
+                    self._enter("press", t_s)
+                self.contact_height_m = float(x[2])
+                self._press_target_z = self.contact_height_m - (
+                    draw.press_force_n / self._stiffness[2]
+                )
+                self._contact_time_s = t_s
+            else:
+                return np.array([xy[0], xy[1], z]), grip
         if self.phase == "press":
-            if self.contact_height_m is None:
-                # Descend slowly until the board pushes back harder than the threshold.
-                z = self._hover[2] - draw.descend_speed_m_s * (t_s - self._descent_start_s)
-                if self.felt_force_n[2] > cfg.contact_threshold_n:
-                    self.contact_height_m = float(x[2])
-                    self._press_target_z = self.contact_height_m - (
-                        draw.press_force_n / self._stiffness[2]
-                    )
-                    self._contact_time_s = t_s
-                else:
-                    return np.array([*self._hover[:2], z]), cfg.gripper_open_rad
             if t_s - self._contact_time_s >= cfg.press_hold_s:
                 self._enter("grasp", t_s)
             return self._pressing_target(0.0), cfg.gripper_open_rad

@@ -19,7 +19,8 @@ shuffling, input noise and dropout draw from generators seeded by ``(seed, e)``,
 learning rate is a function of e alone. So the state at an epoch boundary is exactly (weights,
 Adam state, early-stopping counters, history), all of which ``last/`` holds: resuming continues
 the epoch count and gives bit-identical weights to an uninterrupted run (single thread; with
-several threads, torch's CPU kernels are deterministic in practice but not promised).
+several threads, torch's CPU kernels are deterministic in practice but not promised). A resume
+must match the run's method, config (``threads`` excepted) and dataset manifest digest.
 The optimizer file is named by its content and referenced (with its SHA-256) from the
 checkpoint manifest, whose atomic replacement is the single commit point of ``last/``.
 """
@@ -143,11 +144,14 @@ def _float_in(name: str, value: object, low: float, high: float, *, low_open: bo
 class TrainConfig:
     """Hyper-parameters of one training run (the method is chosen separately, see :func:`train`).
 
-    The input-noise default of the quick and paper presets, 0.05 (scaled units: 5 % of each
-    follower channel's training std, i.i.d. per step), is about the size of a trained quick
-    model's one-step error on the follower channels, so training sees inputs as wrong as the
-    model's own predictions will make them when it runs closed-loop through a real follower;
-    much more would blur the contact-force level the task depends on.
+    Input noise, default 0.05 for quick and paper: i.i.d. Gaussian per step on the scaled
+    follower inputs, 5 % of each channel's training std, about a quarter of a trained quick
+    model's one-step RMS error (≈ 0.2–0.3 scaled). In closed loop the model reads a follower
+    that its own slightly wrong commands moved, so it should not have seen only perfect
+    recorded inputs; but noise is not free: on the 18 demonstrations 0.05 left the validation
+    loss unchanged (0.095 vs 0.096 without, 20 epochs at 3e-3) while 0.1 raised it (0.075 vs
+    0.072, lr 2e-2), and open-loop autoregressive error did not separate them (1.5 vs 1.5).
+    So 0.05 is the largest level measured to cost nothing; closed-loop trials should decide.
     """
 
     preset: str = "custom"
@@ -229,14 +233,23 @@ class TrainConfig:
 
     @classmethod
     def quick(cls) -> TrainConfig:
-        """Returns the CPU run: 3 × 64 LSTM, ≤ 60 epochs of ≈ 3–4 s, within 5 min on 2 cores."""
+        """Returns the CPU run: 3 × 64 LSTM, ≤ 50 epochs of ≈ 3 s, within 5 min on 2 cores.
+
+        Tuned on the 18 paper demonstrations (VFIL, 3 held out; best validation MSE after 20
+        epochs): lr 3e-3 → 0.095, 1e-2 → 0.077, 2e-2 → 0.074, 3e-2 → 0.074; batch 16 at
+        1e-2 → 0.090, batch 4 at 1e-2 → 0.072 but ≈ 30 % slower per epoch; no input noise →
+        0.096 (as 0.05), noise 0.1 → 0.075 after 40 epochs; clipping at 1 never engaged.
+        Validation flattens near 0.072 after ≈ 25 epochs at 2e-2 while the training loss keeps
+        falling (15 demonstrations), so early stopping usually ends the run before 50 epochs;
+        3 × 128 reaches the same 0.072 at ≈ 3 × the time per epoch.
+        """
         return cls(
             preset="quick",
             model=ModelConfig.quick(),
-            max_epochs=60,
+            max_epochs=50,
             batch_size=8,
-            learning_rate=3e-3,
-            patience=12,
+            learning_rate=2e-2,
+            patience=10,
             threads=1,
         )
 
@@ -629,12 +642,21 @@ def _describe_demos(index: DatasetIndex, split: Split) -> tuple[dict[str, Any], 
 
 
 def _check_resume(run_dir: Path, new: RunInfo) -> RunInfo:
-    """Returns the stored RunInfo after checking it agrees with the requested run."""
+    """Returns the stored RunInfo after checking it agrees with the requested run.
+
+    Method, every config field but ``threads``, and the dataset manifest's SHA-256 must match
+    (the dataset may have moved); the split then follows from them.
+    """
     old = read_run_info(run_dir)
     diffs: list[str] = []
     if old.method != new.method:
         diffs.append(f"method: run has {old.method!r}, now {new.method!r}")
-    diffs += _differences(old.config.to_dict(), new.config.to_dict(), "config")
+    # threads change how fast, not what is computed (up to float rounding): allowed to differ
+    diffs += [
+        d
+        for d in _differences(old.config.to_dict(), new.config.to_dict(), "config")
+        if not d.startswith("config.threads:")
+    ]
     if old.dataset_sha256 != new.dataset_sha256:
         diffs.append(
             f"dataset: run was trained on {old.dataset_path} (manifest sha256 "
@@ -722,29 +744,10 @@ def train(
         history: list[dict[str, Any]] = []
         best_epoch, best_loss, stop_reason = 0, math.inf, ""
         scaler: ChannelScaler | None = None
-        last_manifest = run_path / LAST_DIR / "checkpoint.json"
-        if resume and last_manifest.exists():
-            try:
-                last = load_checkpoint(run_path / LAST_DIR, expected_config=config.model)
-            except CheckpointError as e:
-                raise TrainingError(f"cannot resume {run_path}: {e}") from e
-            state = last.extra.get("trainer_state")
-            if not isinstance(state, dict):
-                raise TrainingError(f"cannot resume {run_path}: {LAST_DIR}/ has no trainer_state")
-            model.load_state_dict(last.model.state_dict())
-            opt = state["optimizer"]
-            opt_path = run_path / LAST_DIR / opt["file"]
-            try:
-                blob = opt_path.read_bytes()
-            except OSError as e:
-                raise TrainingError(f"cannot resume {run_path}: {e}") from e
-            if hashlib.sha256(blob).hexdigest() != opt["sha256"]:
-                raise TrainingError(f"cannot resume {run_path}: {opt_path} fails its SHA-256")
-            _load_optimizer(optimizer, blob, opt_path)
-            scaler = last.scaler
-            history = [dict(r) for r in state["history"]]
-            best_epoch, stop_reason = int(state["best_epoch"]), str(state["stop_reason"])
-            best_loss = math.inf if state["best_loss"] is None else float(state["best_loss"])
+        if resume and (run_path / LAST_DIR / "checkpoint.json").exists():
+            scaler, history, best_epoch, best_loss, stop_reason = _restore_last(
+                run_path, config, model, optimizer
+            )
         start_epoch = len(history)
         monitor = "val_loss" if split.val else "train_loss"
         if stop_reason:
@@ -893,6 +896,37 @@ def train(
         setup_s=setup_s,
         history=tuple(history),
         split=split,
+    )
+
+
+def _restore_last(
+    run_path: Path, config: TrainConfig, model: F2FL, optimizer: torch.optim.Optimizer
+) -> tuple[ChannelScaler, list[dict[str, Any]], int, float, str]:
+    """Loads RUN/last into model and optimizer; returns scaler, history, best epoch/loss, stop."""
+    try:
+        last = load_checkpoint(run_path / LAST_DIR, expected_config=config.model)
+    except CheckpointError as e:
+        raise TrainingError(f"cannot resume {run_path}: {e}") from e
+    state = last.extra.get("trainer_state")
+    if not isinstance(state, dict):
+        raise TrainingError(f"cannot resume {run_path}: {LAST_DIR}/ has no trainer_state")
+    model.load_state_dict(last.model.state_dict())
+    opt = state["optimizer"]
+    opt_path = run_path / LAST_DIR / opt["file"]
+    try:
+        blob = opt_path.read_bytes()
+    except OSError as e:
+        raise TrainingError(f"cannot resume {run_path}: {e}") from e
+    if hashlib.sha256(blob).hexdigest() != opt["sha256"]:
+        raise TrainingError(f"cannot resume {run_path}: {opt_path} fails its SHA-256")
+    _load_optimizer(optimizer, blob, opt_path)
+    best_loss = math.inf if state["best_loss"] is None else float(state["best_loss"])
+    return (
+        last.scaler,
+        [dict(r) for r in state["history"]],
+        int(state["best_epoch"]),
+        best_loss,
+        str(state["stop_reason"]),
     )
 
 
