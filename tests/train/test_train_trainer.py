@@ -130,7 +130,8 @@ def test_resume_continues_the_epoch_count_and_matches_an_uninterrupted_run(
     assert [r["train_loss"] for r in second.history] == [r["train_loss"] for r in result.history]
     assert same_weights(resumed / "last", run / "last")
     assert same_weights(resumed / "best", run / "best")
-    third = train(data, resumed, "vfil", CONFIG, resume=True, progress=False)
+    more_threads = dataclasses.replace(CONFIG, threads=2)  # threads may differ on resume
+    third = train(data, resumed, "vfil", more_threads, resume=True, progress=False)
     assert third.stop_reason == "already_complete" and third.epochs_completed == 5
 
 

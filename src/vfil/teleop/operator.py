@@ -11,8 +11,9 @@ threshold — that is how it finds the board height — and keep pressing with i
 the contact point; close the gripper; then wipe back and forth along y in time with a
 metronome, one stroke per beat (48, 72, 96 bpm ⇒ 0.4, 0.6, 0.8 Hz), still pressing. There is
 no pause in the plan: every change of phase follows something the follower feels or does
-(contact, a closed grip), which a model that sees only the follower can learn to react to. Human-like variability (stroke amplitude, beat timing,
-pressing force, start pose, pace) is drawn from the seed.
+(contact, a closed grip), which a model that sees only the follower can learn to react to.
+Human-like variability (stroke amplitude, beat timing, pressing force, start pose, pace) is
+drawn from the seed.
 """
 
 from __future__ import annotations
@@ -179,7 +180,7 @@ class Operator:
             # phase is triggered by something the follower feels or does, not by a clock.
             elapsed = t_s - self._descent_start_s
             ramp = cfg.descent_ramp_s
-            travelled = (elapsed - ramp / 2 if elapsed > ramp else elapsed * elapsed / (2 * ramp))
+            travelled = elapsed - ramp / 2 if elapsed > ramp else elapsed * elapsed / (2 * ramp)
             z = self._start[2] - draw.descend_speed_m_s * travelled
             u = _smoothstep((t_s - self.phase_start_s["approach"]) / draw.approach_s)
             xy = self._start[:2] + u * (self._hover[:2] - self._start[:2])

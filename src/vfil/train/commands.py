@@ -59,10 +59,10 @@ def add_train_parser(subparsers: Any) -> argparse.ArgumentParser:
         "25 Hz; --method cfil only cuts. 3 demonstrations (one per label) are held out for "
         "validation and early stopping. Writes RUN/best and RUN/last checkpoints, RUN/loss.csv, "
         "RUN/loss.png and RUN/run.json.",
-        epilog="Presets: quick (3×64 LSTM, ≤ 60 epochs, a few minutes on 2 CPU cores), paper "
-        "(8×200 as published, hours on CPU), smoke (tests). --resume continues RUN/last exactly "
-        "(epoch count, Adam state, RNG streams); it refuses a run whose method, options or "
-        "dataset differ.",
+        epilog="Presets: quick (3×64 LSTM, ≤ 50 epochs, 2–3 min on 2 CPU cores), paper "
+        "(8×200 as published, ≈ 35 s per epoch, hours on CPU), smoke (tests). --resume "
+        "continues RUN/last exactly (epoch count, Adam state, RNG streams); it refuses a run "
+        "whose method, options (--threads excepted) or dataset differ.",
     )
     p.add_argument("--data", required=True, help="dataset directory written by `vfil collect`")
     p.add_argument(

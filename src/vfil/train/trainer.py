@@ -110,6 +110,7 @@ _OPT_PREFIX = "optimizer-"
 _OPT_SUFFIX = ".safetensors"
 _VAL_BATCH = 64  # validation batch size: no gradients, so bigger batches cost little memory
 _FOLLOWER_INPUTS = slice(0, INPUT_SIZE - 1)  # noise goes on follower θ ω τ, never the label
+_FOLLOWER_TORQUES = slice(14, 21)
 
 
 # ================================================================================ config
@@ -172,6 +173,9 @@ class TrainConfig:
     """Stop after this many epochs without a new best monitored loss; 0 never stops early."""
     input_noise_std: float = 0.05
     """Std of Gaussian noise added to the scaled follower inputs in training (not the label)."""
+    torque_noise_std: float = 0.0
+    """Extra noise std on the scaled follower torques only: keeps the model from predicting the
+    leader's torque by copying the follower's, which in closed loop never starts a press."""
     seed: int = 0
     """Seed of weight init, shuffling, noise and dropout (≥ 0)."""
     split_seed: int = 0
@@ -207,6 +211,7 @@ class TrainConfig:
         frac = _float_in("final_lr_fraction", self.final_lr_fraction, 0.0, 1.0, low_open=True)
         clip = _float_in("grad_clip_norm", self.grad_clip_norm, 0.0, 1e6, low_open=False)
         noise = _float_in("input_noise_std", self.input_noise_std, 0.0, 10.0, low_open=False)
+        _float_in("torque_noise_std", self.torque_noise_std, 0.0, 10.0, low_open=False)
         if not isinstance(self.bucket_by_length, bool):
             raise ValueError(
                 f"TrainConfig.bucket_by_length must be a bool, got {self.bucket_by_length!r}"
@@ -228,6 +233,7 @@ class TrainConfig:
             batch_size=16,
             learning_rate=1e-3,
             patience=30,
+            torque_noise_std=1.5,
             threads=2,
         )
 
@@ -242,6 +248,11 @@ class TrainConfig:
         Validation flattens near 0.072 after ≈ 25 epochs at 2e-2 while the training loss keeps
         falling (15 demonstrations), so early stopping usually ends the run before 50 epochs;
         3 × 128 reaches the same 0.072 at ≈ 3 × the time per epoch.
+
+        Torque noise 1.5 (scaled units, on the follower's τ inputs only): closed loop, the
+        models trained without it copied the follower's torque into the leader's and so never
+        started a press (0–1 successes in 8 trials); with it, 2 in 8 (one trial per cell of
+        the protocol). Validation MSE rises to ≈ 0.086: the open-loop number is not the goal.
         """
         return cls(
             preset="quick",
@@ -250,6 +261,7 @@ class TrainConfig:
             batch_size=8,
             learning_rate=2e-2,
             patience=10,
+            torque_noise_std=1.5,
             threads=1,
         )
 
@@ -560,6 +572,10 @@ def _train_epoch(
             noise = torch.randn((*x.shape[:-1], INPUT_SIZE - 1), generator=noise_gen)
             x = x.clone()
             x[..., _FOLLOWER_INPUTS] += config.input_noise_std * noise
+        if config.torque_noise_std > 0.0:
+            noise = torch.randn((*x.shape[:-1], 7), generator=noise_gen)
+            x = x.clone()
+            x[..., _FOLLOWER_TORQUES] += config.torque_noise_std * noise
         pred, _ = model(x)
         loss = masked_mse(pred, batch.targets, batch.mask)
         optimizer.zero_grad(set_to_none=True)
