@@ -176,6 +176,9 @@ class TrainConfig:
     torque_noise_std: float = 0.0
     """Extra noise std on the scaled follower torques only: keeps the model from predicting the
     leader's torque by copying the follower's, which in closed loop never starts a press."""
+    label_noise_std: float = 0.0
+    """Noise std on the scaled frequency-label input (one draw per sequence): makes the model
+    less brittle to labels it never saw (0.2, 1.0, 1.4 Hz lie 2.5–5 σ outside 0.4–0.8 Hz)."""
     seed: int = 0
     """Seed of weight init, shuffling, noise and dropout (≥ 0)."""
     split_seed: int = 0
@@ -212,6 +215,7 @@ class TrainConfig:
         clip = _float_in("grad_clip_norm", self.grad_clip_norm, 0.0, 1e6, low_open=False)
         noise = _float_in("input_noise_std", self.input_noise_std, 0.0, 10.0, low_open=False)
         _float_in("torque_noise_std", self.torque_noise_std, 0.0, 10.0, low_open=False)
+        _float_in("label_noise_std", self.label_noise_std, 0.0, 10.0, low_open=False)
         if not isinstance(self.bucket_by_length, bool):
             raise ValueError(
                 f"TrainConfig.bucket_by_length must be a bool, got {self.bucket_by_length!r}"
@@ -234,6 +238,7 @@ class TrainConfig:
             learning_rate=1e-3,
             patience=30,
             torque_noise_std=1.5,
+            label_noise_std=1.0,
             threads=2,
         )
 
@@ -253,6 +258,12 @@ class TrainConfig:
         models trained without it copied the follower's torque into the leader's and so never
         started a press (0–1 successes in 8 trials); with it, 2 in 8 (one trial per cell of
         the protocol). Validation MSE rises to ≈ 0.086: the open-loop number is not the goal.
+
+        Label noise 1.0 (scaled, one draw per sequence) and patience 25: the full protocol
+        (`vfil evaluate`, 40 trials per method) went from VFIL 5/40 and CFIL 4/40 (no label
+        noise, patience 10, never grasping at an unseen label) to VFIL 21/40 and CFIL 1/40.
+        After time-wise normalization VFIL hardly needs the label, CFIL needs it to pick its
+        speed; both get the same recipe, and README reports both configurations.
         """
         return cls(
             preset="quick",
@@ -260,8 +271,9 @@ class TrainConfig:
             max_epochs=50,
             batch_size=8,
             learning_rate=2e-2,
-            patience=10,
+            patience=25,
             torque_noise_std=1.5,
+            label_noise_std=1.0,
             threads=1,
         )
 
@@ -576,6 +588,10 @@ def _train_epoch(
             noise = torch.randn((*x.shape[:-1], 7), generator=noise_gen)
             x = x.clone()
             x[..., _FOLLOWER_TORQUES] += config.torque_noise_std * noise
+        if config.label_noise_std > 0.0:
+            shift = torch.randn((x.shape[0], 1), generator=noise_gen)
+            x = x.clone()
+            x[..., INPUT_SIZE - 1] += config.label_noise_std * shift
         pred, _ = model(x)
         loss = masked_mse(pred, batch.targets, batch.mask)
         optimizer.zero_grad(set_to_none=True)
