@@ -240,3 +240,19 @@ def test_config_presets_and_validation() -> None:
         TrainConfig.from_preset("quick", learning_rate=-1)
     with pytest.raises(ValueError, match="input_noise_std must be a finite number"):
         TrainConfig.from_preset("quick", input_noise_std=float("nan"))
+
+
+def test_torque_and_label_noise_change_training_and_are_validated(
+    data: Path, reference: tuple[Path, object], tmp_path: Path
+) -> None:
+    """The closed-loop augmentations act (other weights than the reference) and are checked."""
+    _, plain = reference
+    noisy = dataclasses.replace(CONFIG, torque_noise_std=1.0, label_noise_std=1.0)
+    result = train(data, tmp_path / "noisy", "vfil", noisy, progress=False)
+    assert not same_weights(result.best_checkpoint, plain.best_checkpoint)
+    assert read_run_info(tmp_path / "noisy").config.label_noise_std == 1.0
+    for field in ("torque_noise_std", "label_noise_std"):
+        with pytest.raises(ValueError, match=field):
+            dataclasses.replace(CONFIG, **{field: -0.1})
+    quick = TrainConfig.quick()
+    assert quick.torque_noise_std > 0 and quick.label_noise_std > 0

@@ -108,6 +108,19 @@ def add_train_parser(subparsers: Any) -> argparse.ArgumentParser:
         help="torch threads (default: preset; 1 for quick, which is fastest on a busy 2-core "
         "machine)",
     )
+    p.add_argument(
+        "--torque-noise",
+        type=float,
+        default=None,
+        help="noise std on the scaled follower-torque inputs (default: preset, 1.5 for quick)",
+    )
+    p.add_argument(
+        "--label-noise",
+        type=float,
+        default=None,
+        help="noise std on the scaled label input, one draw per sequence (default: preset, "
+        "1.0 for quick)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run_train)
     return p
@@ -122,6 +135,8 @@ def _config_from_args(args: argparse.Namespace) -> TrainConfig:
         ("epochs", "max_epochs"),
         ("val_demos", "val_demos"),
         ("threads", "threads"),
+        ("torque_noise", "torque_noise_std"),
+        ("label_noise", "label_noise_std"),
     ):
         value = getattr(args, option)
         if value is not None:
