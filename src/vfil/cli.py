@@ -12,6 +12,13 @@ from pathlib import Path
 import numpy as np
 
 
+def _workers(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{text!r}: give at least 1 worker process")
+    return value
+
+
 def _positive_float(text: str) -> float:
     value = float(text)
     if not (value > 0 and np.isfinite(value)):
@@ -20,11 +27,10 @@ def _positive_float(text: str) -> float:
 
 
 def _cmd_bilateral_demo(args: argparse.Namespace) -> int:
+    from vfil.atomic import write_json_atomically
     from vfil.teleop.demo_plot import plot_bilateral_demo
     from vfil.teleop.scripted import DemoScript, demo_rig_config, run_bilateral_demo
 
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     script = DemoScript(duration_s=args.duration)
     press_end = script.press_start_s + script.press_ramp_s
     if args.duration < press_end + 0.5:
@@ -32,6 +38,8 @@ def _cmd_bilateral_demo(args: argparse.Namespace) -> int:
             f"--duration {args.duration:g} s is too short: the press ramps up until "
             f"{press_end:g} s, so give at least {press_end + 0.5:g} s"
         )
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
     log = run_bilateral_demo(
         script, demo_rig_config(seed=args.seed, board_height_m=args.board_height_cm / 100)
@@ -64,7 +72,7 @@ def _cmd_bilateral_demo(args: argparse.Namespace) -> int:
         "final_fingertip_height_follower_m": round(float(log["tip_follower"][-1]), 4),
         "png": str(png),
     }
-    (out / "bilateral_demo.json").write_text(json.dumps(summary, indent=2) + "\n")
+    write_json_atomically(out / "bilateral_demo.json", summary)
     print(json.dumps(summary, indent=2))
     return 0
 
@@ -79,6 +87,7 @@ def _cmd_collect(args: argparse.Namespace) -> int:
         seed=args.seed,
     )
     n = len(plan.specs())
+    Path(args.out).mkdir(parents=True, exist_ok=True)  # fail now, not after the collection
     print(f"collecting {n} demonstrations (seed {plan.seed}) into {args.out} ...", file=sys.stderr)
     episodes, elapsed = collect_to_directory(
         args.out, plan, workers=args.workers, show_progress=not args.quiet
@@ -145,6 +154,8 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         methods = tuple(m for m in methods if m != "cfil")
     if args.data is None and "playback" in methods and args.methods == _DEFAULT_METHODS:
         methods = tuple(m for m in methods if m != "playback")
+    if not methods:
+        raise ValueError("nothing to evaluate: give --vfil RUN, --cfil RUN and/or --data DIR")
     plan = EvaluationPlan(
         methods=methods,
         heights_m=parse_list(args.heights_cm, "heights-cm", scale=0.01),
@@ -235,7 +246,7 @@ def build_parser() -> argparse.ArgumentParser:
     col.add_argument("--repeats", type=int, default=3, help="demonstrations per pair (default 3)")
     col.add_argument("--seed", type=int, default=0, help="base seed of the whole set (default 0)")
     col.add_argument(
-        "--workers", type=int, default=None, help="parallel processes (default: one per core)"
+        "--workers", type=_workers, default=None, help="parallel processes (default: one per core)"
     )
     col.add_argument("--quiet", action="store_true", help="no progress bar")
     col.set_defaults(func=_cmd_collect)
@@ -286,7 +297,7 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--heights-cm", default="15,10", help="board heights in cm (default 15,10)")
     ev.add_argument("--trials", type=int, default=5, help="trials per cell (default 5)")
     ev.add_argument("--seed", type=int, default=0, help="base seed of the trial variation")
-    ev.add_argument("--workers", type=int, default=None, help="processes (default: cores)")
+    ev.add_argument("--workers", type=_workers, default=None, help="processes (default: cores)")
     ev.add_argument(
         "--threaded",
         action="store_true",
@@ -318,7 +329,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     rep.add_argument("--seed", type=int, default=0, help="base seed of everything (default 0)")
     rep.add_argument("--trials", type=int, default=5, help="trials per cell (default 5)")
-    rep.add_argument("--workers", type=int, default=None, help="processes (default: cores)")
+    rep.add_argument("--workers", type=_workers, default=None, help="processes (default: cores)")
     rep.add_argument("--quiet", action="store_true", help="no progress bars")
     rep.set_defaults(func=_cmd_reproduce)
     return parser
@@ -330,7 +341,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args))
-    except (ValueError, FileNotFoundError) as exc:  # DatasetError is a ValueError
+    except (ValueError, OSError) as exc:  # DatasetError is a ValueError
         print(f"vfil {args.command}: error: {exc}", file=sys.stderr)
         return 2
 

@@ -92,3 +92,40 @@ def test_real_time_mode_counts_model_overruns():
     stats = AutonomousLoop(rig.sim, rig.follower_controller(), leader).run(150, realtime=True)
     assert leader.late_model_steps >= 1
     assert stats.overruns >= leader.late_model_steps
+
+
+def test_zero_steps_is_zero_steps():
+    rig = follower_rig()
+    stats = AutonomousLoop(
+        rig.sim, rig.follower_controller(), ModelLeader(Recording(), "vfil", 0.6)
+    ).run(0)
+    assert stats.control_steps == 0 and rig.sim.step_count == 0
+
+
+class Unsafe(Recording):
+    """The real model whose output, from model step 5 on, is finite but absurd (1e308)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.calls = 0
+
+    def step(self, x: np.ndarray) -> np.ndarray:
+        self.calls += 1
+        y = super().step(x)
+        if self.calls > 5:
+            y = y.copy()
+            y[21:28] = 1e308  # finite, but the torque law overflows: inf − inf = NaN
+            y[35:42] = 1e308
+        return y
+
+
+@pytest.mark.filterwarnings("ignore:overflow encountered")
+@pytest.mark.filterwarnings("ignore:invalid value encountered")
+def test_a_refused_torque_is_a_reported_failure_not_a_crash():
+    rig = follower_rig()
+    stats = AutonomousLoop(
+        rig.sim, rig.follower_controller(), ModelLeader(Unsafe(), "vfil", 0.6)
+    ).run(1000)
+    assert stats.failure is not None and "UnsafeCommandError" in stats.failure
+    assert rig.sim.follower.holding
+    assert stats.control_steps == rig.sim.step_count  # every counted step was taken

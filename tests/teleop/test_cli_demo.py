@@ -36,3 +36,32 @@ def test_help_lists_the_demo(capsys):
 def test_bilateral_demo_refuses_a_duration_that_ends_before_the_press(tmp_path, capsys):
     assert main(["bilateral-demo", "--out", str(tmp_path), "--duration", "3"]) == 2
     assert "too short" in capsys.readouterr().err
+
+
+def test_bad_options_leave_nothing_behind(tmp_path, capsys):
+    out = tmp_path / "never"
+    assert main(["bilateral-demo", "--out", str(out), "--duration", "3"]) == 2
+    assert not out.exists()
+    with pytest.raises(SystemExit):
+        main(["collect", "--out", str(tmp_path / "c"), "--workers", "0"])
+    assert "at least 1 worker" in capsys.readouterr().err
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    assert (
+        main(
+            [
+                "collect",
+                "--out",
+                str(blocker / "sub"),
+                "--repeats",
+                "1",
+                "--frequencies",
+                "0.6",
+                "--heights-cm",
+                "10",
+                "--quiet",
+            ]
+        )
+        == 2
+    )
+    assert "vfil collect: error:" in capsys.readouterr().err

@@ -7,11 +7,9 @@ method, so methods are compared on the same scenes.
 
 from __future__ import annotations
 
-import json
 import multiprocessing as mp
 import os
 import sys
-import tempfile
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
@@ -220,21 +218,6 @@ def evaluate(
             for count, future in enumerate(as_completed(futures), start=1):
                 done(futures[future], future.result(), count)
     return [r for r in results if r is not None]
-
-
-def write_json_atomically(path: Path, payload: object) -> Path:
-    """Writes JSON to a temporary file beside ``path``, then renames it into place."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(payload, f, indent=2, allow_nan=False)
-            f.write("\n")
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    return path
 
 
 @dataclass

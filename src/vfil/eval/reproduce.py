@@ -16,6 +16,7 @@ import time
 from dataclasses import dataclass, replace
 from pathlib import Path
 
+from vfil.atomic import write_text_atomically
 from vfil.eval.protocol import EvaluationPlan, Sources
 from vfil.eval.report import METHOD_TITLES
 from vfil.eval.run import run_evaluation
@@ -207,8 +208,4 @@ def write_report(
         "|---|---|",
     ]
     lines += [f"| {stage} | {seconds:.1f} |" for stage, seconds in walls.items()]
-    path = out / "report.md"
-    tmp = path.with_name(".report.md.tmp")
-    tmp.write_text("\n".join(lines) + "\n")
-    tmp.replace(path)
-    return path
+    return write_text_atomically(out / "report.md", "\n".join(lines) + "\n")

@@ -11,16 +11,10 @@ from pathlib import Path
 import numpy as np
 
 import vfil
-from vfil.eval.protocol import EvaluationPlan, Sources, evaluate, write_json_atomically
+from vfil.atomic import write_json_atomically, write_text_atomically
+from vfil.eval.protocol import EvaluationPlan, Sources, evaluate
 from vfil.eval.report import frequency_plot, frequency_summary, success_table
 from vfil.eval.trial import TrialConfig, TrialResult, TrialTrace, measure
-
-
-def _write_text_atomically(path: Path, text: str) -> Path:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    tmp.replace(path)
-    return path
 
 
 def run_evaluation(
@@ -33,7 +27,12 @@ def run_evaluation(
 ) -> tuple[list[TrialResult], float]:
     """Runs the plan and writes results.json, settings.json, table.md, frequencies_*.png."""
     config = config or TrialConfig()
+    sources.check(plan.methods)
+    if sources.dataset is not None and not (sources.dataset / "dataset.json").is_file():
+        raise FileNotFoundError(f"{sources.dataset}: no dataset here (expected dataset.json)")
     out.mkdir(parents=True, exist_ok=True)
+    for stale in (out / "traces").glob("*.npz"):  # traces of an earlier plan would mix in
+        stale.unlink()
     bar = None
     if show_progress:
         from tqdm import tqdm
@@ -98,7 +97,7 @@ def write_results(out: Path, results: list[TrialResult]) -> None:
             "",
         ]
         frequency_plot(results, method, out / f"frequencies_{method}.png")
-    _write_text_atomically(out / "table.md", "\n".join(parts))
+    write_text_atomically(out / "table.md", "\n".join(parts))
 
 
 def recompute_from_traces(out: Path, config: TrialConfig | None = None) -> list[dict[str, object]]:

@@ -175,7 +175,8 @@ def measure(trace: TrialTrace, config: TrialConfig) -> dict[str, object]:
     t_grasp = float(trace.time_s[grasped_at[0]])
     out["grasp_time_s"] = t_grasp
     rate = trace.control_rate_hz
-    press_end = min(round(t_grasp * rate), len(trace.contact) - 1)
+    # contact[k] is the world at (k + 1)·ts, as every trace sample.
+    press_end = min(max(round(t_grasp * rate) - 1, 0), len(trace.contact) - 1)
     result = wiping_success(trace.contact, rate, press_end)
     out["contact_kept"] = result.success
     out["first_loss_time_s"] = result.first_loss_time_s
@@ -239,14 +240,15 @@ def run_trial(
     gripper_index = N_CONTROLLED - 1
 
     def record(k: int, state: JointState, command: JointState) -> None:
+        # Called after the step: everything recorded here is the world at (k + 1)·ts.
         contact[k] = gt.eraser_board_contact()
         if k % every == 0 and k // every < m:
             hand[k // every] = gt.tool_position(sim.follower)
             handle[k // every] = gt.eraser_handle_top()
-            gripper[k // every] = state.theta[gripper_index]
+            gripper[k // every] = gt.joint_angles(sim.follower)[gripper_index]
 
     stats: LoopStats = loop.run(n, on_step=record)
-    times = np.arange(m) * every * sim.control_period_s
+    times = (np.arange(m) * every + 1) * sim.control_period_s
     steps = np.asarray(getattr(leader, "model_step_control_steps", []), dtype=float)
     trace = TrialTrace(
         time_s=times,

@@ -205,6 +205,10 @@ class PlaybackLeader:
             setattr(self, name, arr)
         if not (self.frequency_hz > 0 and math.isfinite(self.frequency_hz)):
             raise ValueError(f"frequency_hz={self.frequency_hz!r}: must be > 0")
+        if not (self.sample_rate_hz > 0 and math.isfinite(self.sample_rate_hz)):
+            raise ValueError(f"sample_rate_hz={self.sample_rate_hz!r}: must be > 0")
+        if len(self.theta) < 2 or not (len(self.theta) == len(self.omega) == len(self.tau)):
+            raise ValueError("playback needs at least 2 samples, the same number per channel")
         self.speed = self.frequency_hz / self.base_frequency_hz
         n = len(self.theta)
         self._duration_s = (n - 1) / self.sample_rate_hz

@@ -17,7 +17,7 @@ import numpy as np
 
 from vfil.control.bilateral import FollowerController
 from vfil.control.joint import JointState
-from vfil.robot.interface import Arm
+from vfil.robot.interface import Arm, UnsafeCommandError
 from vfil.runtime.leaders import LeaderSource, PolicyError
 
 StepHook = Callable[[int, JointState, JointState], None]
@@ -67,8 +67,10 @@ class AutonomousLoop:
     ) -> LoopStats:
         """Runs ``n_steps`` control periods; ``on_step(k, follower_state, command)`` after each.
 
-        A model failure (non-finite output, refused input) stops the loop, puts the follower in
-        its safe hold and is reported in :attr:`LoopStats.failure`.
+        ``follower_state`` is a view of the controller's buffers, valid during the call: copy
+        what you keep. A model failure (non-finite output, refused input), a refused torque or
+        a diverging simulation stops the loop, puts the follower in its safe hold and is
+        reported in :attr:`LoopStats.failure`.
         """
         follower = self.robot.follower
         ctrl = self.controller
@@ -80,7 +82,7 @@ class AutonomousLoop:
         start = time.perf_counter()
         deadline = start
         failure = None
-        k = 0
+        steps_done = 0
         try:
             for k in range(n_steps):
                 tick = time.perf_counter()
@@ -89,13 +91,13 @@ class AutonomousLoop:
                 try:
                     command = self.leader.command(k, state)
                     torque = ctrl.command(command)
-                except (PolicyError, ValueError) as exc:
-                    failure = f"t={k * ts:.3f} s: {exc}"
-                    follower.hold()
+                    follower.command_joint_torques(torque)
                     self.robot.step()
+                except (PolicyError, ValueError, UnsafeCommandError, FloatingPointError) as exc:
+                    failure = f"t={k * ts:.3f} s: {type(exc).__name__}: {exc}"
+                    follower.hold()
                     break
-                follower.command_joint_torques(torque)
-                self.robot.step()
+                steps_done += 1
                 if on_step is not None:
                     on_step(k, state, command)
                 took = time.perf_counter() - tick
@@ -112,7 +114,6 @@ class AutonomousLoop:
                             pass
         finally:
             self.leader.close()
-        steps_done = k + 1 if failure is None else k
         late = getattr(self.leader, "late_model_steps", 0)
         return LoopStats(
             control_steps=steps_done,
