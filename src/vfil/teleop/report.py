@@ -165,6 +165,7 @@ def plot_episode(episode: Episode, path: Path) -> Path:
     target = episode.ground_truth.operator_target
     board = episode.meta.board_height_m
     ax.plot(time, hand[:, 2], lw=1.3, label="follower hand (palm) height")
+    ax.axhline(board, color="k", lw=0.8, ls="-.", label="board surface")
     if target is not None:
         ax.plot(time, target[:, 2], lw=1.0, ls="--", label="operator's target height")
     found = episode.meta.extra.get("operator_found_contact_height_m")
@@ -178,8 +179,8 @@ def plot_episode(episode: Episode, path: Path) -> Path:
         )
     ax.set_ylabel("z (m)")
     ax.set_title(
-        f"Pressing: the operator's target lies below where it met the eraser "
-        f"(board at {board * 100:g} cm, eraser top {found and float(found) * 100:.1f} cm)"
+        f"Pressing: the operator's target sinks below the board ({board * 100:g} cm) while the "
+        f"hand rests on the eraser (contact felt at {found and float(found) * 100:.1f} cm)"
     )
     ax.legend(fontsize=7, loc="upper right")
 
