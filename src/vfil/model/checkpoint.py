@@ -74,8 +74,9 @@ def _fsync_dir(directory: Path) -> None:
         os.close(fd)
 
 
-def _write_atomic(path: Path, data: bytes) -> None:
+def write_atomic(path: Path, data: bytes) -> None:
     """Writes `data` to `path` via a same-directory temp file, fsync and os.replace."""
+    path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp_name = tempfile.mkstemp(dir=path.parent, prefix=f"{_TMP_PREFIX}{path.name}.")
     tmp = Path(tmp_name)
     try:
@@ -151,8 +152,8 @@ def save_checkpoint(
     text = json.dumps(manifest, indent=2, sort_keys=True, allow_nan=False) + "\n"
     manifest_path = directory / MANIFEST_NAME
 
-    _write_atomic(directory / weights_name, blob)  # new name: the old manifest stays valid
-    _write_atomic(manifest_path, text.encode("utf-8"))  # commit point
+    write_atomic(directory / weights_name, blob)  # new name: the old manifest stays valid
+    write_atomic(manifest_path, text.encode("utf-8"))  # commit point
 
     for stale in directory.iterdir():
         is_old_weights = (

@@ -133,7 +133,42 @@ def _exact_ratio(model_period: Period, control_period: Period) -> Fraction:
     return exact
 
 
-class ModelStepScheduler:
+class _SchedulerCounters:
+    """What both schedulers report about their clock (their slots hold the values)."""
+
+    __slots__ = ()
+    _control_period_s: float
+    _offset: int
+    _steps: int
+    _tick: int
+
+    @property
+    def control_period_s(self) -> float:
+        """Control period ts (s)."""
+        return self._control_period_s
+
+    @property
+    def step_at_start(self) -> bool:
+        """Whether model step 0 fires at control step 0."""
+        return self._offset == 0
+
+    @property
+    def control_steps(self) -> int:
+        """Number of control steps (tick calls) so far."""
+        return self._tick
+
+    @property
+    def steps_taken(self) -> int:
+        """Number of model steps fired so far."""
+        return self._steps
+
+    @property
+    def step_index(self) -> int:
+        """Index of the current (latest fired) model step, -1 before the first."""
+        return self._steps - 1
+
+
+class ModelStepScheduler(_SchedulerCounters):
     """Drift-free Algorithm 2 scheduler: tick() once per control step, True when the model steps."""
 
     __slots__ = (
@@ -257,11 +292,6 @@ class ModelStepScheduler:
         return np.asarray(ticks, dtype=np.int64)
 
     @property
-    def control_period_s(self) -> float:
-        """Control period ts (s)."""
-        return self._control_period_s
-
-    @property
     def model_period_s(self) -> float:
         """Effective model period T_m (s), after snapping the ratio to an exact rational."""
         return self._model_period_s
@@ -270,26 +300,6 @@ class ModelStepScheduler:
     def control_steps_per_model_step(self) -> Fraction:
         """Exact ratio T_m/ts used internally (the mean number of control steps per model step)."""
         return self._ratio
-
-    @property
-    def step_at_start(self) -> bool:
-        """Whether model step 0 fires at control step 0."""
-        return self._offset == 0
-
-    @property
-    def control_steps(self) -> int:
-        """Number of control steps (tick calls) so far."""
-        return self._tick
-
-    @property
-    def steps_taken(self) -> int:
-        """Number of model steps fired so far."""
-        return self._steps
-
-    @property
-    def step_index(self) -> int:
-        """Index of the current (latest fired) model step, -1 before the first."""
-        return self._steps - 1
 
     @property
     def next_step_control_step(self) -> int:
@@ -327,7 +337,7 @@ class ModelStepScheduler:
         )
 
 
-class PaperSchedulerFormula:
+class PaperSchedulerFormula(_SchedulerCounters):
     """The paper's literal pseudo-code (``t_r <- t - T_m``, float clock); drifts: tests, docs."""
 
     __slots__ = ("_control_period_s", "_model_period_s", "_offset", "_steps", "_t", "_tick", "_tr")
@@ -386,34 +396,9 @@ class PaperSchedulerFormula:
         )
 
     @property
-    def control_period_s(self) -> float:
-        """Control period ts (s)."""
-        return self._control_period_s
-
-    @property
     def model_period_s(self) -> float:
         """Nominal model period T_m (s)."""
         return self._model_period_s
-
-    @property
-    def step_at_start(self) -> bool:
-        """Whether model step 0 fires at control step 0."""
-        return self._offset == 0
-
-    @property
-    def control_steps(self) -> int:
-        """Number of control steps (tick calls) so far."""
-        return self._tick
-
-    @property
-    def steps_taken(self) -> int:
-        """Number of model steps fired so far."""
-        return self._steps
-
-    @property
-    def step_index(self) -> int:
-        """Index of the current (latest fired) model step, -1 before the first."""
-        return self._steps - 1
 
     @property
     def remainder_s(self) -> float:

@@ -2,15 +2,13 @@
 
 from __future__ import annotations
 
-import contextlib
 import hashlib
 import json
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
 from vfil.data import MANIFEST_NAME, DatasetError, DatasetIndex, open_dataset
+from vfil.model.checkpoint import write_atomic  # the one atomic writer of model and train
 
 __all__ = [
     "ResumeMismatchError",
@@ -21,9 +19,6 @@ __all__ = [
     "write_atomic",
 ]
 
-TMP_PREFIX = ".tmp-"
-"""Prefix of temporary files; save_checkpoint sweeps these from checkpoint directories."""
-
 
 class TrainingError(ValueError):
     """Training or validation cannot start or continue: bad dataset, empty split, bad run."""
@@ -31,34 +26,6 @@ class TrainingError(ValueError):
 
 class ResumeMismatchError(TrainingError):
     """``--resume`` was asked for a run whose method, config or dataset differ from now."""
-
-
-def _fsync_dir(directory: Path) -> None:
-    """Flushes a directory entry to disk where the OS allows it."""
-    with contextlib.suppress(OSError):
-        fd = os.open(directory, os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
-
-
-def write_atomic(path: Path, data: bytes) -> None:
-    """Writes bytes to ``path`` via a same-directory temp file, fsync and os.replace."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp_name = tempfile.mkstemp(dir=path.parent, prefix=f"{TMP_PREFIX}{path.name}.")
-    tmp = Path(tmp_name)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            tmp.unlink()
-        raise
-    _fsync_dir(path.parent)
 
 
 def json_bytes(doc: Any) -> bytes:
