@@ -942,6 +942,8 @@ def test_optional_operator_traces_round_trip(tmp_path) -> None:
         hand_position=rng.normal(size=(n, 3)),
         operator_target=rng.normal(size=(n, 3)),
         operator_felt_force=rng.normal(size=(n, 3)),
+        eraser_normal_force=rng.uniform(0, 5, size=n),
+        felt_gap=rng.normal(scale=1e-3, size=n),
     )
     ep = Episode(
         sample_rate_hz=500.0,
@@ -954,6 +956,17 @@ def test_optional_operator_traces_round_trip(tmp_path) -> None:
     back = load_episode(path)
     assert back == ep
     np.testing.assert_array_equal(back.ground_truth.operator_target, gt.operator_target)
+    np.testing.assert_array_equal(back.ground_truth.felt_gap, gt.felt_gap)
+    assert back.ground_truth.eraser_normal_force.shape == (n,)
     plain = ep.replace(ground_truth=GroundTruth(contact=gt.contact, hand_position=gt.hand_position))
     assert plain != ep
     assert load_episode(save_episode(tmp_path / "p.h5", plain)).ground_truth.operator_target is None
+
+
+def test_per_sample_ground_truth_channel_of_the_wrong_shape_is_refused() -> None:
+    with pytest.raises(DatasetError, match="felt_gap"):
+        GroundTruth(
+            contact=np.ones(4, bool),
+            hand_position=np.zeros((4, 3)),
+            felt_gap=np.zeros((4, 3)),
+        )

@@ -55,7 +55,13 @@ def test_tables_plots_and_report(smoke_run):
     table = (smoke_run / "eval" / "table.md").read_text()
     for title in ("(VFIL)", "baseline, CFIL)", "Playback"):
         assert title in table
-    assert table.count("\n| Total | ") == 3  # the Total row of each method's table
+    # Each method: the paper's table, the on-tempo table and the failure reasons, with Totals.
+    assert table.count("\n| Total | ") == 9
+    assert table.count(", on tempo**") == 3
+    assert table.count("**Failure reasons: ") == 3
+    results = json.loads((smoke_run / "eval" / "results.json").read_text())
+    assert all((r["reason"] is None) == r["on_tempo"] for r in results)
+    assert all(r["success"] or r["reason"] not in (None, "off tempo") for r in results)
     for method in ("vfil", "cfil", "playback"):
         assert (smoke_run / "eval" / f"frequencies_{method}.png").read_bytes()[:4] == b"\x89PNG"
     report = (smoke_run / "report.md").read_text()
@@ -67,5 +73,6 @@ def test_tables_plots_and_report(smoke_run):
         "mujoco",
         "eval/frequencies_vfil.png",
         "## Wall time",
+        "success criterion: contact lost when the normal force is below",
     ):
         assert needle in report

@@ -2,6 +2,7 @@
 
 import math
 
+import mujoco
 import numpy as np
 import pytest
 
@@ -155,6 +156,49 @@ def test_eraser_rests_on_board_with_its_weight():
     position, _ = gt.eraser_pose()
     height = sim.config.scene.board_height_m + sim.config.scene.eraser_base_size_m[2] / 2
     assert position[2] == pytest.approx(height, abs=1e-3)
+
+
+@pytest.mark.parametrize("contact", ["felt", "box"])
+def test_eraser_resting_presses_its_felt_and_is_level(contact):
+    sim = make_sim(scene=SceneConfig(eraser_contact=contact))
+    for _ in range(200):
+        sim.follower.command_joint_torques(hold_torques(sim, sim.follower))
+        sim.step()
+    gt = sim.ground_truth
+    assert -2e-3 < gt.eraser_felt_gap() <= 1e-5  # resting: pressed in a little, not lifted
+    assert gt.eraser_tilt_rad() < 1e-3
+
+
+def test_felt_is_a_grid_of_contact_points_and_only_they_touch_the_board():
+    scene = SceneConfig()
+    sim = make_sim(scene=scene)
+    for _ in range(100):
+        sim.follower.command_joint_torques(hold_torques(sim, sim.follower))
+        sim.step()
+    m, d = sim.model, sim.data
+    names = {m.geom(int(g)).name for c in d.contact[: d.ncon] for g in (c.geom1, c.geom2)}
+    assert "board" in names and "eraser" not in names
+    felt = {n for n in names if n.startswith("felt_")}
+    assert len(felt) == scene.felt_grid[0] * scene.felt_grid[1]
+    bottom = scene.felt_points_local_m()[:, 2] - scene.felt_point_radius_m
+    np.testing.assert_allclose(bottom, -scene.eraser_base_size_m[2] / 2)
+
+
+def test_a_lifted_eraser_has_a_positive_felt_gap_and_no_force():
+    sim = make_sim()
+    body = sim._eraser_body
+    adr = sim.model.jnt_qposadr[sim.model.body_jntadr[body]]
+    sim.data.qpos[adr + 2] += 0.005
+    mujoco.mj_forward(sim.model, sim.data)
+    gt = sim.ground_truth
+    assert gt.eraser_felt_gap() == pytest.approx(0.005, abs=1e-4)
+    assert gt.eraser_board_force() == 0.0
+    assert not gt.eraser_board_contact()
+
+
+def test_scene_refuses_an_unknown_eraser_model():
+    with pytest.raises(ValueError, match="eraser_contact"):
+        SceneConfig(eraser_contact="sponge")
 
 
 @pytest.mark.parametrize("height", [0.10, 0.15])

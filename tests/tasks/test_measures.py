@@ -14,8 +14,10 @@ from hypothesis import strategies as st
 
 from vfil.tasks.measures import (
     DEFAULT_DEBOUNCE_S,
+    ContactCriterion,
     FrequencyDetail,
     SuccessResult,
+    contact_kept,
     stroke_amplitude,
     wiping_frequency,
     wiping_frequency_detail,
@@ -339,3 +341,39 @@ def test_frequency_is_fast() -> None:
     for _ in range(10):
         wiping_frequency(x, FS)
     assert (time.perf_counter() - t0) / 10 < 0.1
+
+
+# --------------------------------------------------------------------------- contact criterion
+
+
+def test_contact_criterion_flags_weak_force_or_lift():
+    criterion = ContactCriterion(min_normal_force_n=0.2, max_lift_m=0.001, window_s=0.1)
+    force = np.array([4.0, 0.1, 4.0, 4.0])
+    gap = np.array([-0.001, -0.001, 0.002, 0.0005])
+    np.testing.assert_array_equal(criterion.off_board(force, gap), [False, True, True, False])
+
+
+@pytest.mark.parametrize(("off_samples", "kept"), [(50, True), (51, False)])
+def test_contact_kept_window_is_exclusive(off_samples, kept):
+    off = np.zeros(1000, dtype=bool)
+    off[300 : 300 + off_samples] = True  # 500 Hz: 50 samples = 100 ms, the window itself
+    result = contact_kept(off, 500.0, 100, 0.1)
+    assert result.kept is kept
+    assert result.longest_off_s == pytest.approx(off_samples / 500)
+    assert result.first_loss_time_s == (None if kept else pytest.approx(0.6))
+
+
+def test_contact_kept_ignores_what_happens_before_the_press_ends():
+    off = np.zeros(1000, dtype=bool)
+    off[:400] = True
+    assert contact_kept(off, 500.0, 400, 0.1).kept
+    assert not contact_kept(off, 500.0, 300, 0.1).kept  # 100 samples after the press: a loss
+
+
+def test_contact_criterion_refuses_bad_numbers():
+    with pytest.raises(ValueError, match="window_s"):
+        ContactCriterion(window_s=-1.0)
+    with pytest.raises(ValueError, match="differ"):
+        ContactCriterion().off_board(np.ones(3), np.ones(4))
+    with pytest.raises(ValueError, match="press_end_index"):
+        contact_kept(np.zeros(5, bool), 500.0, 5, 0.1)

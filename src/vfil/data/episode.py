@@ -32,6 +32,7 @@ __all__ = [
     "DEFAULT_SAMPLE_RATE_HZ",
     "GROUND_TRUTH_CHANNELS",
     "OPTIONAL_GROUND_TRUTH_CHANNELS",
+    "OPTIONAL_GROUND_TRUTH_SHAPES",
     "CorruptFileError",
     "DatasetError",
     "Episode",
@@ -65,8 +66,20 @@ ARM_CHANNELS: tuple[str, ...] = (
 GROUND_TRUTH_CHANNELS: tuple[str, ...] = ("contact", "hand_position")
 """Simulator ground truth kept apart from what a real robot could measure."""
 
-OPTIONAL_GROUND_TRUTH_CHANNELS: tuple[str, ...] = ("operator_target", "operator_felt_force")
-"""Optional (n_samples, 3) operator-model traces: its hand target (m), the force it felt (N)."""
+OPTIONAL_GROUND_TRUTH_SHAPES: Mapping[str, tuple[int, ...]] = MappingProxyType(
+    {
+        "operator_target": (3,),
+        "operator_felt_force": (3,),
+        "eraser_normal_force": (),
+        "felt_gap": (),
+    }
+)
+"""Trailing shape of each optional ground-truth channel: the operator model's hand target (m)
+and the force it felt (N), each (n_samples, 3); the eraser–board normal force (N) and the
+height of the felt's lowest corner above the board (m), each (n_samples,)."""
+
+OPTIONAL_GROUND_TRUTH_CHANNELS: tuple[str, ...] = tuple(OPTIONAL_GROUND_TRUTH_SHAPES)
+"""Names of the optional ground-truth channels, in storage order."""
 
 CHANNEL_UNITS: Mapping[str, str] = MappingProxyType(
     {
@@ -80,6 +93,8 @@ CHANNEL_UNITS: Mapping[str, str] = MappingProxyType(
         "hand_position": "m",
         "operator_target": "m",
         "operator_felt_force": "N",
+        "eraser_normal_force": "N",
+        "felt_gap": "m",
     }
 )
 """Unit of every channel (θ encoder angle, ω pseudo-derivative, τ reaction-force observer)."""
@@ -238,6 +253,10 @@ class GroundTruth:
     """Optional (n_samples, 3) float64: where the operator model wanted its hand, m."""
     operator_felt_force: np.ndarray | None = None
     """Optional (n_samples, 3) float64: the force the operator felt through the leader, N."""
+    eraser_normal_force: np.ndarray | None = None
+    """Optional (n_samples,) float64: net normal force between eraser and board, N."""
+    felt_gap: np.ndarray | None = None
+    """Optional (n_samples,) float64: the felt's lowest corner above the board (< 0 pressed), m."""
 
     def __post_init__(self) -> None:
         """Copy and coerce the arrays, validate them, then make them read-only."""
@@ -271,7 +290,8 @@ class GroundTruth:
         _check_array("contact", contact, (n,), np.bool_)
         _check_array("hand_position", self.hand_position, (n, 3), np.float64)
         for name in self.present_optional():
-            _check_array(name, getattr(self, name), (n, 3), np.float64)
+            shape = (n, *OPTIONAL_GROUND_TRUTH_SHAPES[name])
+            _check_array(name, getattr(self, name), shape, np.float64)
 
     def __eq__(self, other: object) -> bool:
         """Equal when every array is identical in dtype, shape and values."""

@@ -76,6 +76,7 @@ from .episode import (
     ARM_CHANNELS,
     CHANNEL_UNITS,
     OPTIONAL_GROUND_TRUTH_CHANNELS,
+    OPTIONAL_GROUND_TRUTH_SHAPES,
     CorruptFileError,
     DatasetError,
     Episode,
@@ -135,6 +136,8 @@ _DIMS = {
     "hand_position": "sample,xyz",
     "operator_target": "sample,xyz",
     "operator_felt_force": "sample,xyz",
+    "eraser_normal_force": "sample",
+    "felt_gap": "sample",
 }
 
 
@@ -504,7 +507,8 @@ def _read_episode(f: h5py.File) -> Episode:
         with _guard(f"channel {name!r}"):
             present = gt_group.id.links.exists(name.encode())
         if present:
-            optional[name] = _read_channel(f, name, f"{_GT_GROUP}/{name}", (n, 3), "f")
+            shape = (n, *OPTIONAL_GROUND_TRUTH_SHAPES[name])
+            optional[name] = _read_channel(f, name, f"{_GT_GROUP}/{name}", shape, "f")
     episode = Episode(
         sample_rate_hz=rate,
         joint_names=joint_names,

@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+from collections import Counter
 from collections.abc import Sequence
 from pathlib import Path
 
 import matplotlib.pyplot as plt
 import numpy as np
 
-from vfil.eval.trial import TrialResult
+from vfil.eval.trial import FAILURE_REASONS, TrialResult
 from vfil.plotting import save_figure_atomically
 
 METHOD_TITLES = {
@@ -22,17 +23,21 @@ def _cell(k: int, n: int) -> str:
     return f"{k}/{n} ({100 * k / n:.0f} %)" if n else "–"
 
 
-def success_table(results: Sequence[TrialResult], method: str) -> str:
-    """Table I's layout in Markdown: rows height 15, 10, Total; columns the labels and Total."""
+def success_table(results: Sequence[TrialResult], method: str, on_tempo: bool = False) -> str:
+    """Table I's layout in Markdown: rows height 15, 10, Total; columns the labels and Total.
+
+    ``on_tempo`` counts only successes whose achieved frequency is within the tempo tolerance
+    of the label (beyond the paper's metric)."""
     rows = [r for r in results if r.method == method]
     labels = sorted({r.f_label for r in rows})
     heights = sorted({r.height_cm for r in rows}, reverse=True)
 
     def count(sel: list[TrialResult]) -> tuple[int, int]:
-        return sum(r.success for r in sel), len(sel)
+        return sum(r.on_tempo if on_tempo else r.success for r in sel), len(sel)
 
     head = "| Height (cm) | " + " | ".join(f"{f:g} Hz" for f in labels) + " | Total |"
-    lines = [f"**{METHOD_TITLES.get(method, method)}**", "", head, "|" + "---|" * (len(labels) + 2)]
+    title = METHOD_TITLES.get(method, method) + (", on tempo" if on_tempo else "")
+    lines = [f"**{title}**", "", head, "|" + "---|" * (len(labels) + 2)]
     for h in heights:
         cells = [
             _cell(*count([r for r in rows if r.height_cm == h and r.f_label == f])) for f in labels
@@ -43,6 +48,46 @@ def success_table(results: Sequence[TrialResult], method: str) -> str:
     cells.append(_cell(*count(rows)))
     lines.append("| Total | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
+
+
+def failure_reasons(results: Sequence[TrialResult]) -> Counter[str]:
+    """How many trials fail (or are off tempo) for each reason."""
+    return Counter(r.reason for r in results if r.reason is not None)
+
+
+def reasons_table(results: Sequence[TrialResult], method: str) -> str:
+    """Why trials are not on-tempo successes: one row per height × label, one column per reason
+    (``off tempo`` trials are successes by the paper's metric)."""
+    rows = [r for r in results if r.method == method]
+    labels = sorted({r.f_label for r in rows})
+    heights = sorted({r.height_cm for r in rows}, reverse=True)
+    head = "| Height (cm) | label (Hz) | trials | " + " | ".join(FAILURE_REASONS) + " |"
+    lines = [
+        f"**Failure reasons: {METHOD_TITLES.get(method, method)}**",
+        "",
+        head,
+        "|" + "---|" * (len(FAILURE_REASONS) + 3),
+    ]
+    for h in heights:
+        for f in labels:
+            cell = [r for r in rows if r.height_cm == h and r.f_label == f]
+            counts = failure_reasons(cell)
+            values = " | ".join(str(counts.get(k, 0)) or "0" for k in FAILURE_REASONS)
+            lines.append(f"| {h:g} | {f:g} | {len(cell)} | {values} |")
+    total = failure_reasons(rows)
+    values = " | ".join(str(total.get(k, 0)) for k in FAILURE_REASONS)
+    lines.append(f"| Total | | {len(rows)} | {values} |")
+    return "\n".join(lines) + "\n"
+
+
+def _failure_note(rows: Sequence[TrialResult]) -> str:
+    """One line for a figure: how many trials failed and why."""
+    failed = [r for r in rows if not r.success]
+    if not failed:
+        return ""
+    counts = failure_reasons(failed)
+    why = ", ".join(f"{n} {reason}" for reason, n in counts.most_common())
+    return f"{len(failed)}/{len(rows)} trials failed: {why}"
 
 
 def frequency_plot(results: Sequence[TrialResult], method: str, path: Path) -> Path:
@@ -87,6 +132,22 @@ def frequency_plot(results: Sequence[TrialResult], method: str, path: Path) -> P
         ]
         if achieved:
             ax.plot([f - 0.06, f + 0.06], [np.mean(achieved)] * 2, color="tab:red", lw=1.2)
+    note = _failure_note(rows)
+    if note:
+        succeeded = sum(r.success for r in rows)
+        if succeeded <= len(rows) // 4:
+            note = ("no trial succeeded; " if not succeeded else "few trials succeeded; ") + note
+        ax.text(
+            0.98,
+            0.03,
+            note,
+            transform=ax.transAxes,
+            ha="right",
+            va="bottom",
+            fontsize=7,
+            wrap=True,
+            bbox={"facecolor": "white", "alpha": 0.8, "lw": 0},
+        )
     ax.set_xlim(0, top)
     ax.set_ylim(0, top)
     ax.set_xticks(labels)
@@ -107,8 +168,9 @@ def frequency_summary(results: Sequence[TrialResult], method: str) -> str:
     rows = [r for r in results if r.method == method]
     labels = sorted({r.f_label for r in rows})
     lines = [
-        "| label (Hz) | successful trials | achieved mean (Hz) | std (Hz) | error of mean |",
-        "|---|---|---|---|---|",
+        "| label (Hz) | successful trials | achieved mean (Hz) | std (Hz) | error of mean "
+        "| worst trial |",
+        "|---|---|---|---|---|---|",
     ]
     for f in labels:
         got = np.array(
@@ -119,10 +181,11 @@ def frequency_summary(results: Sequence[TrialResult], method: str) -> str:
             ]
         )
         if len(got):
+            worst = got[np.argmax(np.abs(got - f))]
             lines.append(
                 f"| {f:g} | {len(got)} | {got.mean():.3f} | {got.std():.3f} | "
-                f"{100 * (got.mean() - f) / f:+.1f} % |"
+                f"{100 * (got.mean() - f) / f:+.1f} % | {100 * (worst - f) / f:+.1f} % |"
             )
         else:
-            lines.append(f"| {f:g} | 0 | – | – | – |")
+            lines.append(f"| {f:g} | 0 | – | – | – | – |")
     return "\n".join(lines) + "\n"

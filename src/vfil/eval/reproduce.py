@@ -131,7 +131,20 @@ def reproduce(config: ReproduceConfig) -> Path:
     )
     walls["evaluate"] = time.perf_counter() - t
     walls["total"] = time.perf_counter() - t0
-    return write_report(out, config, evaluation_plan, walls, runs, validations)
+    return write_report(out, config, evaluation_plan, walls, runs, validations, trial_config)
+
+
+def _criterion_line(trial: TrialConfig) -> str:
+    """The numbers behind a verdict, in words (see docs/task.md for their reasons)."""
+    c = trial.contact
+    scene = trial.rig.sim.scene
+    return (
+        f"contact lost when the normal force is below {c.min_normal_force_n:g} N or the felt is "
+        f"lifted over {c.max_lift_m * 1000:g} mm for longer than {c.window_s * 1000:g} ms after "
+        f"the grasp; at least max({trial.min_wipe_s:g} s, {trial.min_wipe_cycles:g} periods) of "
+        f"wiping after the grasp; on tempo within ±{trial.tempo_tolerance * 100:g} % of the "
+        f"label; eraser contact model `{scene.eraser_contact}`"
+    )
 
 
 def _validation_lines(report: object) -> list[str]:
@@ -147,6 +160,7 @@ def write_report(
     walls: dict[str, float],
     runs: dict,
     validations: dict,
+    trial_config: TrialConfig | None = None,
 ) -> Path:
     """DIR/report.md: Table I per method, the frequency plots, settings and timings."""
     table = (out / "eval" / "table.md").read_text()
@@ -199,6 +213,7 @@ def write_report(
         f"- preset: `{config.preset}`; base seed: {config.seed} (every demonstration and trial "
         "seed is spawned from it and recorded in `demos/dataset.json`, `eval/results.json`)",
         f"- trials per cell: {plan.trials}; workers: {config.workers or os.cpu_count()}",
+        f"- success criterion: {_criterion_line(trial_config or TrialConfig())}",
         f"- software: {json.dumps(_versions())}",
         f"- machine: {_machine()}",
         "",

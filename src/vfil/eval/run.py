@@ -13,7 +13,7 @@ import numpy as np
 import vfil
 from vfil.atomic import write_json_atomically, write_text_atomically
 from vfil.eval.protocol import EvaluationPlan, Sources, evaluate
-from vfil.eval.report import frequency_plot, frequency_summary, success_table
+from vfil.eval.report import frequency_plot, frequency_summary, reasons_table, success_table
 from vfil.eval.trial import TrialConfig, TrialResult, TrialTrace, measure
 
 
@@ -69,9 +69,12 @@ def run_evaluation(
                 "start_pose_std_rad": config.start_pose_std_rad,
                 "eraser_xy_scatter_m": config.eraser_xy_scatter_m,
                 "board_height_jitter_m": config.board_height_jitter_m,
-                "grasp_angle_rad": config.grasp_angle_rad,
-                "grasp_distance_m": config.grasp_distance_m,
-                "min_stroke_m": config.min_stroke_m,
+                **config.criterion_settings(),
+            },
+            "scene": {
+                k: v
+                for k, v in asdict(config.rig.sim.scene).items()
+                if k.startswith(("eraser", "felt", "board_friction"))
             },
             "wall_time_s": round(elapsed, 2),
             "vfil": vfil.__version__,
@@ -91,10 +94,15 @@ def write_results(out: Path, results: list[TrialResult]) -> None:
     for method in methods:
         parts += [
             success_table(results, method),
+            "On tempo (beyond the paper): a success whose achieved frequency is within the "
+            "tolerance of the label.",
+            "",
+            success_table(results, method, on_tempo=True),
             "Achieved wiping frequency, successful trials:",
             "",
             frequency_summary(results, method),
             "",
+            reasons_table(results, method),
         ]
         frequency_plot(results, method, out / f"frequencies_{method}.png")
     write_text_atomically(out / "table.md", "\n".join(parts))

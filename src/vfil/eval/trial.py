@@ -2,17 +2,20 @@
 
 Seeded per-trial variation: the follower's start pose, the eraser's place, a small jitter of the
 board height, and the sensor-noise stream. The trial records success, the achieved wiping
-frequency and a compact trace (hand position and gripper angle at 100 Hz, the eraser–board
-contact at 500 Hz, the control steps at which the model stepped) from which anyone can recompute
-both.
+frequency and a compact trace (hand, handle and gripper at 100 Hz; the eraser's normal force,
+felt gap and contact flag at 500 Hz; the control steps at which the model stepped) from which
+anyone can recompute both.
 
 Success. The paper: a trial fails if the eraser loses contact with the board at any time after
 the pressing phase. An autonomous run has no phase labels, so the pressing phase is taken to end
 at the grasp: the first moment the follower's gripper is closed (angle below
 ``grasp_angle_rad``) with its palm on the handle (within ``grasp_distance_m`` of the handle's
-top). A run that never grasps, or never wipes (the *eraser* carried back and forth, at least
-two strokes of ``min_stroke_m``), fails too — "the robot must press, grasp and wipe by itself";
-a hand waving in the air next to a resting eraser keeps "contact" but wipes nothing.
+top). Contact is judged by :class:`~vfil.tasks.measures.ContactCriterion` (force or lift over a
+visible window, not a single simulator contact gap). A run also fails when it grasps too late to
+wipe for ``required_wipe_s`` (a wipe of its own kind, not a loss of contact), or never wipes (the
+*eraser* carried back and forth, at least two strokes of ``min_stroke_m``). Beyond the paper, a
+success is *on tempo* when its achieved frequency is within ``tempo_tolerance`` of the label.
+Every trial that is not an on-tempo success carries one reason (:data:`FAILURE_REASONS`).
 """
 
 from __future__ import annotations
@@ -32,13 +35,31 @@ from vfil.robot.crane_x7 import N_CONTROLLED
 from vfil.robot.scene import SceneConfig
 from vfil.runtime.leaders import LeaderSource
 from vfil.runtime.loop import AutonomousLoop, LoopStats
-from vfil.tasks.measures import stroke_amplitude, wiping_frequency, wiping_success
+from vfil.tasks.measures import (
+    ContactCriterion,
+    contact_kept,
+    stroke_amplitude,
+    wiping_frequency,
+)
 from vfil.teleop.demonstration import ERASER_XY_M, START_POSE_RAD
 
 TrialMethod = Literal["vfil", "cfil", "playback"]
 METHODS: tuple[str, ...] = ("vfil", "cfil", "playback")
 WIPING_AXIS = 1
 TRACE_RATE_HZ = 100.0
+TRACE_FORMAT = 2
+"""Version of the trace file layout (2: normal force, felt gap, tilt and the label added)."""
+FAILURE_REASONS: tuple[str, ...] = (
+    "model fault",
+    "never grasped",
+    "grasped too late",
+    "lost contact",
+    "did not wipe",
+    "off tempo",
+)
+"""Why a trial is not an on-tempo success, in order of precedence (the first that applies).
+All but "off tempo" fail the paper's criterion too; "off tempo" is a paper success whose achieved
+frequency is off the label by more than the tolerance."""
 
 
 @dataclass(frozen=True)
@@ -76,6 +97,37 @@ class TrialConfig:
     grasp_distance_m: float = 0.012
     wipe_settle_s: float = 1.0
     min_stroke_m: float = 0.01
+    contact: ContactCriterion = field(default_factory=ContactCriterion)
+    min_wipe_s: float = 10.0
+    min_wipe_cycles: float = 2.0
+    tempo_tolerance: float = 0.10
+
+    def __post_init__(self) -> None:
+        for name in ("duration_s", "min_wipe_s", "min_wipe_cycles", "tempo_tolerance"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"TrialConfig.{name}={value!r}: must be finite and >= 0")
+        if self.duration_s <= 0:
+            raise ValueError(f"TrialConfig.duration_s={self.duration_s!r}: must be > 0")
+
+    def required_wipe_s(self, f_label_hz: float) -> float:
+        """Wiping time (s) a trial needs after its grasp: ``min_wipe_s``, and at least
+        ``min_wipe_cycles`` periods of the commanded frequency (which rules at slow labels)."""
+        return max(self.min_wipe_s, self.min_wipe_cycles / f_label_hz)
+
+    def criterion_settings(self) -> dict[str, float]:
+        """The numbers that decide a verdict, for results and reports."""
+        return {
+            "contact_min_normal_force_n": self.contact.min_normal_force_n,
+            "contact_max_lift_m": self.contact.max_lift_m,
+            "contact_window_s": self.contact.window_s,
+            "min_wipe_s": self.min_wipe_s,
+            "min_wipe_cycles": self.min_wipe_cycles,
+            "tempo_tolerance": self.tempo_tolerance,
+            "grasp_angle_rad": self.grasp_angle_rad,
+            "grasp_distance_m": self.grasp_distance_m,
+            "min_stroke_m": self.min_stroke_m,
+        }
 
 
 @dataclass(frozen=True)
@@ -98,6 +150,10 @@ class TrialResult:
     model_steps: int
     failure: str | None
     real_time_factor: float
+    on_tempo: bool = False
+    reason: str | None = None
+    wipe_time_s: float | None = None
+    longest_off_s: float | None = None
 
     def to_dict(self) -> dict[str, object]:
         """JSON-able record."""
@@ -112,9 +168,14 @@ class TrialTrace:
     hand_position_m: np.ndarray  # (m, 3)
     handle_top_m: np.ndarray  # (m, 3) centre of the eraser handle's top face
     gripper_rad: np.ndarray  # (m,)
-    contact: np.ndarray  # (n,) bool at the control rate
+    contact: np.ndarray  # (n,) bool at the control rate: MuJoCo found an eraser–board contact
     control_rate_hz: float
     model_step_times_s: np.ndarray
+    normal_force_n: np.ndarray  # (n,) eraser–board normal force at the control rate (N)
+    felt_gap_m: np.ndarray  # (n,) the felt's lowest corner above the board at the control rate (m)
+    tilt_rad: np.ndarray  # (m,) the eraser's tilt from vertical at TRACE_RATE_HZ (rad)
+    f_label_hz: float
+    duration_s: float
 
     def save(self, path: Path) -> Path:
         """Writes the trace as a .npz of plain arrays (no pickle), atomically."""
@@ -132,6 +193,12 @@ class TrialTrace:
                     n_contact=np.array(len(self.contact)),
                     control_rate_hz=np.array(self.control_rate_hz),
                     model_step_times_s=self.model_step_times_s,
+                    normal_force_n=self.normal_force_n.astype(np.float32),
+                    felt_gap_m=self.felt_gap_m.astype(np.float32),
+                    tilt_rad=self.tilt_rad.astype(np.float32),
+                    f_label_hz=np.array(self.f_label_hz),
+                    duration_s=np.array(self.duration_s),
+                    trace_format=np.array(TRACE_FORMAT),
                 )
             os.replace(tmp, path)
         finally:
@@ -143,6 +210,12 @@ class TrialTrace:
     def load(cls, path: Path) -> TrialTrace:
         """Reads a trace written by :meth:`save` (refusing pickled objects)."""
         with np.load(path, allow_pickle=False) as z:
+            version = int(z["trace_format"]) if "trace_format" in z.files else 1
+            if version != TRACE_FORMAT:
+                raise ValueError(
+                    f"{path}: trace format {version}, this vfil reads {TRACE_FORMAT}; "
+                    "re-run the evaluation that wrote it"
+                )
             n = int(z["n_contact"])
             return cls(
                 time_s=z["time_s"],
@@ -152,11 +225,17 @@ class TrialTrace:
                 contact=np.unpackbits(z["contact_packed"])[:n].astype(bool),
                 control_rate_hz=float(z["control_rate_hz"]),
                 model_step_times_s=z["model_step_times_s"],
+                normal_force_n=z["normal_force_n"].astype(np.float64),
+                felt_gap_m=z["felt_gap_m"].astype(np.float64),
+                tilt_rad=z["tilt_rad"].astype(np.float64),
+                f_label_hz=float(z["f_label_hz"]),
+                duration_s=float(z["duration_s"]),
             )
 
 
 def measure(trace: TrialTrace, config: TrialConfig) -> dict[str, object]:
-    """Success and achieved frequency recomputed from a trace (the figures come from here)."""
+    """Success, on-tempo success, the reason and the achieved frequency, recomputed from a trace
+    (the tables and figures come from here)."""
     near = np.linalg.norm(trace.hand_position_m - trace.handle_top_m, axis=1)
     grasped_at = np.flatnonzero(
         (trace.gripper_rad < config.grasp_angle_rad) & (near < config.grasp_distance_m)
@@ -164,22 +243,33 @@ def measure(trace: TrialTrace, config: TrialConfig) -> dict[str, object]:
     out: dict[str, object] = {
         "grasped": bool(len(grasped_at)),
         "grasp_time_s": None,
+        "wipe_time_s": None,
         "contact_kept": False,
         "first_loss_time_s": None,
+        "longest_off_s": None,
         "wiped": False,
         "achieved_frequency_hz": None,
         "stroke_amplitude_m": None,
+        "success": False,
+        "on_tempo": False,
+        "reason": "never grasped",
     }
     if not len(grasped_at):
         return out
     t_grasp = float(trace.time_s[grasped_at[0]])
     out["grasp_time_s"] = t_grasp
+    wipe_time = trace.duration_s - t_grasp
+    out["wipe_time_s"] = round(wipe_time, 6)
     rate = trace.control_rate_hz
-    # contact[k] is the world at (k + 1)·ts, as every trace sample.
+    # Sample k of the 500 Hz channels is the world at (k + 1)·ts, as every trace sample.
     press_end = min(max(round(t_grasp * rate) - 1, 0), len(trace.contact) - 1)
-    result = wiping_success(trace.contact, rate, press_end)
-    out["contact_kept"] = result.success
-    out["first_loss_time_s"] = result.first_loss_time_s
+    off = config.contact.off_board(trace.normal_force_n, trace.felt_gap_m)
+    contact = contact_kept(off, rate, press_end, config.contact.window_s)
+    out["contact_kept"] = contact.kept
+    out["first_loss_time_s"] = (
+        None if contact.first_loss_time_s is None else contact.first_loss_time_s + 1.0 / rate
+    )
+    out["longest_off_s"] = contact.longest_off_s
     window = trace.time_s >= t_grasp + config.wipe_settle_s
     y = trace.hand_position_m[window, WIPING_AXIS]
     eraser_y = trace.handle_top_m[window, WIPING_AXIS]
@@ -195,6 +285,18 @@ def measure(trace: TrialTrace, config: TrialConfig) -> dict[str, object]:
             and math.isfinite(amplitude)
             and amplitude >= config.min_stroke_m
         )
+    if wipe_time + 1e-9 < config.required_wipe_s(trace.f_label_hz):
+        out["reason"] = "grasped too late"
+    elif not contact.kept:
+        out["reason"] = "lost contact"
+    elif not out["wiped"]:
+        out["reason"] = "did not wipe"
+    else:
+        out["success"] = True
+        achieved = float(out["achieved_frequency_hz"])  # type: ignore[arg-type]
+        error = abs(achieved / trace.f_label_hz - 1.0)
+        out["on_tempo"] = error <= config.tempo_tolerance + 1e-12
+        out["reason"] = None if out["on_tempo"] else "off tempo"
     return out
 
 
@@ -233,19 +335,25 @@ def run_trial(
     n = round(config.duration_s / sim.control_period_s)
     every = round(1.0 / (TRACE_RATE_HZ * sim.control_period_s))
     contact = np.zeros(n, dtype=bool)
+    force = np.zeros(n)
+    gap = np.full(n, np.inf)
     m = n // every
     hand = np.zeros((m, 3))
     handle = np.zeros((m, 3))
     gripper = np.full(m, np.inf)
+    tilt = np.zeros(m)
     gripper_index = N_CONTROLLED - 1
 
     def record(k: int, state: JointState, command: JointState) -> None:
         # Called after the step: everything recorded here is the world at (k + 1)·ts.
         contact[k] = gt.eraser_board_contact()
+        force[k] = gt.eraser_board_force()
+        gap[k] = gt.eraser_felt_gap()
         if k % every == 0 and k // every < m:
             hand[k // every] = gt.tool_position(sim.follower)
             handle[k // every] = gt.eraser_handle_top()
             gripper[k // every] = gt.joint_angles(sim.follower)[gripper_index]
+            tilt[k // every] = gt.eraser_tilt_rad()
 
     stats: LoopStats = loop.run(n, on_step=record)
     times = (np.arange(m) * every + 1) * sim.control_period_s
@@ -258,14 +366,15 @@ def run_trial(
         contact=contact,
         control_rate_hz=1.0 / sim.control_period_s,
         model_step_times_s=steps * sim.control_period_s,
+        normal_force_n=force,
+        felt_gap_m=gap,
+        tilt_rad=tilt,
+        f_label_hz=spec.f_label_hz,
+        duration_s=config.duration_s,
     )
     measured = measure(trace, config)
-    success = bool(
-        stats.failure is None
-        and measured["grasped"]
-        and measured["contact_kept"]
-        and measured["wiped"]
-    )
+    fault = stats.failure is not None
+    success = bool(not fault and measured["success"])
     result = TrialResult(
         method=spec.method,
         height_cm=round(spec.height_m * 100, 6),
@@ -283,5 +392,9 @@ def run_trial(
         model_steps=len(steps),
         failure=stats.failure,
         real_time_factor=round(stats.real_time_factor, 2),
+        on_tempo=bool(not fault and measured["on_tempo"]),
+        reason="model fault" if fault else measured["reason"],  # type: ignore[arg-type]
+        wipe_time_s=measured["wipe_time_s"],  # type: ignore[arg-type]
+        longest_off_s=measured["longest_off_s"],  # type: ignore[arg-type]
     )
     return result, trace

@@ -45,6 +45,14 @@ class SceneConfig:
     eraser_yaw_rad: float = 0.0
     eraser_mass_kg: float = 0.040
     eraser_friction: float = 0.35
+    eraser_contact: str = "felt"
+    """``felt``: the felt pad as a grid of compliant contact points (``felt_grid``) with their own
+    stiffness and damping (``felt_solref``); ``box``: the whole base as one rigid box (the model
+    before issue 9, kept for comparison)."""
+    felt_grid: tuple[int, int] = (3, 5)
+    felt_point_radius_m: float = 0.003
+    felt_solref: tuple[float, float] = (0.02, 1.5)
+    felt_solimp: tuple[float, float, float] = (0.5, 0.95, 0.002)
     finger_friction: float = 1.2
     include_board: bool = True
     include_leader: bool = True
@@ -56,6 +64,12 @@ class SceneConfig:
             raise ValueError(
                 f"SceneConfig.board_height_m={self.board_height_m!r}: must lie in (0, 0.4) m"
             )
+        if self.eraser_contact not in ("felt", "box"):
+            raise ValueError(
+                f"SceneConfig.eraser_contact={self.eraser_contact!r}: expected 'felt' or 'box'"
+            )
+        if min(self.felt_grid) < 2:
+            raise ValueError(f"SceneConfig.felt_grid={self.felt_grid!r}: needs >= 2 x 2 points")
         for name in ("board_friction", "eraser_friction", "finger_friction", "eraser_mass_kg"):
             value = getattr(self, name)
             if not (value > 0 and math.isfinite(value)):
@@ -66,6 +80,24 @@ class SceneConfig:
         """Eraser centre at rest on the board (m)."""
         x, y = self.eraser_start_xy_m
         return np.array([x, y, self.board_height_m + self.eraser_base_size_m[2] / 2])
+
+    @property
+    def felt_corners_local_m(self) -> np.ndarray:
+        """The four bottom corners of the felt in the eraser's frame (4, 3) (m)."""
+        ex, ey, ez = self.eraser_base_size_m
+        sx, sy = np.meshgrid([-ex / 2, ex / 2], [-ey / 2, ey / 2])
+        return np.column_stack([sx.ravel(), sy.ravel(), np.full(4, -ez / 2)])
+
+    def felt_points_local_m(self) -> np.ndarray:
+        """Centres of the felt's contact points in the eraser's frame (n, 3) (m): a grid inset
+        by one radius, whose spheres' lowest points lie on the felt's bottom face."""
+        ex, ey, ez = self.eraser_base_size_m
+        r = self.felt_point_radius_m
+        nx, ny = self.felt_grid
+        gx, gy = np.meshgrid(
+            np.linspace(-ex / 2 + r, ex / 2 - r, nx), np.linspace(-ey / 2 + r, ey / 2 - r, ny)
+        )
+        return np.column_stack([gx.ravel(), gy.ravel(), np.full(nx * ny, -ez / 2 + r)])
 
     @property
     def eraser_height_m(self) -> float:
@@ -121,17 +153,36 @@ def world_mjcf(
     equat = f"{math.cos(half_yaw):.9g} 0 0 {math.sin(half_yaw):.9g}"
     board = ""
     if scene.include_board:
+        felt = scene.eraser_contact == "felt"
+        # Collision bits: 1 = arm and handle, 2 = felt points. With the felt model the base box
+        # touches the arm only and the board meets the eraser through the felt points alone.
+        base_bits = 'contype="4" conaffinity="1"' if felt else 'contype="1" conaffinity="1"'
+        base_mass = scene.eraser_mass_kg / 2
+        points = ""
+        if felt:
+            felt_ref = f"{scene.felt_solref[0]:.6g} {scene.felt_solref[1]:.6g}"
+            felt_imp = " ".join(f"{v:.6g}" for v in scene.felt_solimp)
+            local = scene.felt_points_local_m()
+            point_mass = 0.1 * base_mass / len(local)
+            base_mass -= point_mass * len(local)
+            points = "".join(
+                f'<geom name="felt_{i}" type="sphere" size="{scene.felt_point_radius_m:.6g}" '
+                f'pos="{p[0]:.6g} {p[1]:.6g} {p[2]:.6g}" mass="{point_mass:.6g}" contype="2" '
+                f'conaffinity="0" condim="4" friction="{scene.eraser_friction:.6g} 0.005 0.0001" '
+                f'solmix="1000" solref="{felt_ref}" solimp="{felt_imp}" rgba="0.9 0.9 0.85 1"/>'
+                for i, p in enumerate(local)
+            )
         board = (
             f'<body name="board" pos="{bx:.6g} {by:.6g} {h / 2:.6g}">'
             f'<geom name="board" type="box" size="{sx / 2:.6g} {sy / 2:.6g} {h / 2:.6g}" '
-            f'contype="0" conaffinity="1" friction="{scene.board_friction:.6g} 0.005 0.0001" '
+            f'contype="0" conaffinity="3" friction="{scene.board_friction:.6g} 0.005 0.0001" '
             f'solref="{solref}" rgba="0.95 0.95 0.97 1"/></body>'
             f'<body name="eraser" pos="{epos[0]:.6g} {epos[1]:.6g} {epos[2]:.6g}" quat="{equat}">'
             f'<freejoint name="eraser_free"/>'
             f'<geom name="eraser" type="box" size="{ex / 2:.6g} {ey / 2:.6g} {ez / 2:.6g}" '
-            f'mass="{scene.eraser_mass_kg / 2:.6g}" contype="1" conaffinity="1" '
+            f'mass="{base_mass:.6g}" {base_bits} '
             f'friction="{scene.eraser_friction:.6g} 0.005 0.0001" solref="{solref}" '
-            f'condim="4" rgba="0.2 0.3 0.8 1"/>'
+            f'condim="4" rgba="0.2 0.3 0.8 1"/>{points}'
             f'<geom name="eraser_handle" type="box" size="{hx / 2:.6g} {hy / 2:.6g} {hz / 2:.6g}" '
             f'pos="0 0 {(ez + hz) / 2:.6g}" mass="{scene.eraser_mass_kg / 2:.6g}" contype="1" '
             f'conaffinity="1" friction="{scene.eraser_friction:.6g} 0.005 0.0001" '
@@ -153,7 +204,8 @@ def world_mjcf(
   </equality>
   <sensor>
     {
-        '<contact name="eraser_board" geom1="eraser" geom2="board" num="1" data="found"/>'
+        '<contact name="eraser_board" body1="eraser" body2="board" data="found force" '
+        'reduce="netforce"/>'
         if scene.include_board
         else ""
     }

@@ -189,6 +189,8 @@ class BilateralSim(ArmPair):
                 [0.0, 0.0, scene.eraser_base_size_m[2] / 2 + scene.eraser_handle_size_m[2]]
             )
             self._eraser_body = m.body("eraser").id
+            self._felt_corners_local = scene.felt_corners_local_m.T.copy()  # (3, 4)
+            self._board_top_m = scene.board_height_m
         else:
             self._board_geom = self._eraser_geom = self._eraser_body = -1
             self._eraser_handle_geom = -1
@@ -416,21 +418,31 @@ class GroundTruth:
         s = self._sim
         return bool(s.data.sensordata[s._contact_sensor] > 0)
 
+    def eraser_board_force(self) -> float:
+        """Net normal force between the eraser and the board (N), from MuJoCo's contact sensor."""
+        s = self._sim
+        return abs(float(s.data.sensordata[s._contact_sensor + 3]))
+
+    def eraser_felt_gap(self) -> float:
+        """Height of the felt's lowest bottom corner above the board surface (m); < 0 pressed in.
+
+        Above zero the whole felt is off the board: what a person sees as the eraser lifted.
+        """
+        s = self._sim
+        b = s._eraser_body
+        corner_z = s.data.xpos[b, 2] + s.data.xmat[b, 6:9] @ s._felt_corners_local
+        return float(corner_z.min() - s._board_top_m)
+
+    def eraser_tilt_rad(self) -> float:
+        """Angle between the eraser's up axis and the world's vertical (rad)."""
+        s = self._sim
+        return float(np.arccos(np.clip(s.data.xmat[s._eraser_body, 8], -1.0, 1.0)))
+
     def eraser_handle_top(self) -> np.ndarray:
         """World position of the centre of the eraser handle's top face (m)."""
         s = self._sim
         b = s._eraser_body
         return s.data.xpos[b] + s.data.xmat[b].reshape(3, 3) @ s._handle_top_local
-
-    def eraser_board_force(self) -> float:
-        """Normal force between eraser and board (N); 0 when apart."""
-        s = self._sim
-        pair = {s._board_geom, s._eraser_geom}
-        total = 0.0
-        for g1, g2, force, _ in self._contacts():
-            if {g1, g2} == pair:
-                total += abs(force[2])
-        return total
 
     def board_force_by(self, arm: Arm) -> np.ndarray:
         """Total world force (N) the arm's geoms exert on the board and the eraser."""

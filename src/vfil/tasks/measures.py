@@ -1,12 +1,12 @@
 """Measures of the wiping task: the success criterion and the achieved wiping frequency/amplitude.
 
 Success (paper, "Setup of the Task"): a trial fails if the eraser loses contact with the board at
-any time after the pressing phase.  A simulated sliding contact can flicker off for a single physics
-step, which is no loss of contact in the paper's sense, so gaps up to ``debounce_s`` are ignored.
-The default, 6 ms, is three samples at 500 Hz (six at 1 kHz): it covers one- to three-sample
-flickers of a 1-2 ms physics/control step while staying below the 10 ms ceiling -- a real lift of
-the eraser during a stroke lasts tens of milliseconds or more.  A gap is ignored when its duration
-``n_samples / sample_rate_hz`` is <= ``debounce_s`` and is a loss when it is longer.
+any time after the pressing phase. :class:`ContactCriterion` judges that as a person watching
+would: the eraser is *off the board* at a sample when its normal force is below a threshold or
+its felt is lifted above a distance, and contact is *lost* when it stays off for longer than a
+window a person or a camera could see (:func:`contact_kept`). Thresholds and their reasons are in
+``docs/task.md``. :func:`wiping_success` is the earlier criterion -- any simulator contact gap
+longer than ``debounce_s`` -- kept for comparison and for records without force channels.
 
 Frequency (paper, Figs. "Actual frequencies"): measured from the hand's motion along the wiping axis
 during the wiping phase (the caller slices the phase).  Method:
@@ -49,8 +49,11 @@ import numpy as np
 __all__ = [
     "DEFAULT_DEBOUNCE_S",
     "MAX_DEBOUNCE_S",
+    "ContactCriterion",
+    "ContactResult",
     "FrequencyDetail",
     "SuccessResult",
+    "contact_kept",
     "stroke_amplitude",
     "wiping_frequency",
     "wiping_frequency_detail",
@@ -207,6 +210,76 @@ def wiping_success(
         first_loss_time_s=first_loss,
         longest_gap_s=float(lengths.max()) / rate if lengths.size else 0.0,
         contact_fraction=float(np.count_nonzero(judged)) / judged.size,
+        n_losses=n_losses,
+    )
+
+
+@dataclass(frozen=True, slots=True)
+class ContactCriterion:
+    """Loss of contact as a person watching would judge it: the eraser presses on the board with
+    less than ``min_normal_force_n`` (N), or its felt is lifted more than ``max_lift_m`` (m) off
+    the board, continuously for longer than ``window_s`` (s). The reasons for the three numbers
+    are in ``docs/task.md``."""
+
+    min_normal_force_n: float = 0.2
+    max_lift_m: float = 0.001
+    window_s: float = 0.1
+
+    def __post_init__(self) -> None:
+        for name in ("min_normal_force_n", "max_lift_m", "window_s"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, numbers.Real):
+                raise TypeError(f"ContactCriterion.{name} must be a real number, got {value!r}")
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"ContactCriterion.{name}={value!r}: must be finite and >= 0")
+
+    def off_board(self, normal_force_n: np.ndarray, felt_gap_m: np.ndarray) -> np.ndarray:
+        """Per sample: True where the eraser is not pressed on the board (bool array)."""
+        force = _as_position(normal_force_n)
+        gap = _as_position(felt_gap_m)
+        if force.shape != gap.shape:
+            raise ValueError(f"normal force {force.shape} and felt gap {gap.shape} differ")
+        return (force < self.min_normal_force_n) | (gap > self.max_lift_m)
+
+
+@dataclass(frozen=True, slots=True)
+class ContactResult:
+    """Outcome of the contact criterion after the press, with the evidence behind it."""
+
+    kept: bool
+    """True when no off-board run after the press lasts longer than the window."""
+    first_loss_time_s: float | None
+    """Start (s, from sample 0) of the first off-board run longer than the window."""
+    longest_off_s: float
+    """Longest off-board run after the press (s), including the short ones; 0 when none."""
+    off_fraction: float
+    """Fraction of the samples after the press that are off the board, in [0, 1]."""
+    n_losses: int
+    """Number of off-board runs longer than the window after the press."""
+
+
+def contact_kept(
+    off_board: np.ndarray, sample_rate_hz: float, press_end_index: int, window_s: float
+) -> ContactResult:
+    """Judges the per-sample ``off_board`` flags from ``press_end_index`` on: a loss is a run of
+    off-board samples whose duration ``n / sample_rate_hz`` exceeds ``window_s`` (s)."""
+    off = _as_contact(off_board)
+    rate = _check_rate(sample_rate_hz)
+    if isinstance(press_end_index, bool) or not isinstance(press_end_index, numbers.Integral):
+        raise TypeError(f"press_end_index must be an integer, got {type(press_end_index).__name__}")
+    start = int(press_end_index)
+    if not 0 <= start < off.size:
+        raise ValueError(f"press_end_index must be in [0, {off.size - 1}], got {start}")
+    judged = off[start:]
+    starts, lengths = _false_runs(~judged)
+    losses = lengths / rate > window_s + 1e-12
+    n_losses = int(np.count_nonzero(losses))
+    first = (start + int(starts[np.argmax(losses)])) / rate if n_losses else None
+    return ContactResult(
+        kept=n_losses == 0,
+        first_loss_time_s=first,
+        longest_off_s=float(lengths.max()) / rate if lengths.size else 0.0,
+        off_fraction=float(np.count_nonzero(judged)) / judged.size,
         n_losses=n_losses,
     )
 

@@ -92,6 +92,8 @@ class TrialRecord:
     hand: np.ndarray
     target: np.ndarray
     felt: np.ndarray
+    normal_force: np.ndarray
+    felt_gap: np.ndarray
     phases: dict[str, tuple[int, int]]
     operator: Operator
     rig_config: RigConfig
@@ -122,6 +124,8 @@ def run_trial(spec: DemonstrationSpec, config: CollectionConfig | None = None) -
         )
     }
     contact = np.empty(n, dtype=bool)
+    normal_force = np.empty(n)
+    felt_gap = np.empty(n)
     hand = np.empty((n, 3))
     target = np.empty((n, 3))
     felt = np.empty((n, 3))
@@ -139,6 +143,8 @@ def run_trial(spec: DemonstrationSpec, config: CollectionConfig | None = None) -
             arrays[f"{arm}_omega"][k] = joints.omega[row]
             arrays[f"{arm}_tau"][k] = joints.tau_res[row]
         contact[k] = gt.eraser_board_contact()
+        normal_force[k] = gt.eraser_board_force()
+        felt_gap[k] = gt.eraser_felt_gap()
         hand[k] = gt.tool_position(sim.follower)
         target[k] = operator.target_m
         felt[k] = operator.felt_force_n
@@ -148,7 +154,19 @@ def run_trial(spec: DemonstrationSpec, config: CollectionConfig | None = None) -
         idx = np.flatnonzero(phase_at == i)
         if len(idx):
             phases[name] = (int(idx[0]), int(idx[-1]) + 1)
-    return TrialRecord(arrays, contact, hand, target, felt, phases, operator, rig_config, eraser_xy)
+    return TrialRecord(
+        arrays,
+        contact,
+        hand,
+        target,
+        felt,
+        normal_force,
+        felt_gap,
+        phases,
+        operator,
+        rig_config,
+        eraser_xy,
+    )
 
 
 def demonstration_fields(
@@ -168,6 +186,8 @@ def demonstration_fields(
             "hand_position": record.hand,
             "operator_target": record.target,
             "operator_felt_force": record.felt,
+            "eraser_normal_force": record.normal_force,
+            "felt_gap": record.felt_gap,
         },
         "meta": {
             "f_label_hz": spec.f_label_hz,

@@ -11,7 +11,7 @@ import numpy as np
 
 from vfil.data import Episode
 from vfil.plotting import save_figure_atomically
-from vfil.tasks.measures import wiping_frequency, wiping_success
+from vfil.tasks.measures import ContactCriterion, ContactResult, contact_kept, wiping_frequency
 
 #: The hand wipes along the world y axis.
 WIPING_AXIS = 1
@@ -49,6 +49,18 @@ def press_end_index(episode: Episode) -> int:
     return min(phases["press"][1], episode.n_samples - 1)
 
 
+def contact_verdict(episode: Episode, criterion: ContactCriterion | None = None) -> ContactResult:
+    """The task's contact criterion from the end of the press on: force and felt gap where the
+    episode recorded them, else (an older recording) the contact flag over the same window."""
+    criterion = criterion or ContactCriterion()
+    gt = episode.ground_truth
+    if gt.eraser_normal_force is not None and gt.felt_gap is not None:
+        off = criterion.off_board(gt.eraser_normal_force, gt.felt_gap)
+    else:
+        off = ~gt.contact
+    return contact_kept(off, episode.sample_rate_hz, press_end_index(episode), criterion.window_s)
+
+
 def wiping_phase_frequency(episode: Episode) -> float:
     """Achieved wiping frequency (Hz) from the follower hand's motion in the wiping phase."""
     if "wipe" not in episode.meta.phases:
@@ -60,9 +72,7 @@ def wiping_phase_frequency(episode: Episode) -> float:
 
 def summarize(index: int, episode: Episode) -> EpisodeSummary:
     """The measures of one episode."""
-    result = wiping_success(
-        episode.ground_truth.contact, episode.sample_rate_hz, press_end_index(episode)
-    )
+    result = contact_verdict(episode)
     frequency = wiping_phase_frequency(episode)
     label = episode.meta.f_label_hz
     found = episode.meta.extra.get("operator_found_contact_height_m")
@@ -73,7 +83,7 @@ def summarize(index: int, episode: Episode) -> EpisodeSummary:
         seed=episode.meta.seed,
         samples=episode.n_samples,
         duration_s=episode.duration_s,
-        success=result.success,
+        success=result.kept,
         first_loss_time_s=result.first_loss_time_s,
         measured_frequency_hz=frequency,
         frequency_error_percent=100 * (frequency - label) / label,
