@@ -181,6 +181,39 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 _DEFAULT_METHODS = "vfil,cfil,playback"
 
 
+def _cmd_eraser_contact(args: argparse.Namespace) -> int:
+    from vfil.atomic import write_json_atomically
+    from vfil.eval.contact_figure import contact_comparison, plot_contact_comparison
+
+    data = Path(args.data)
+    if not (data / "dataset.json").is_file():
+        raise FileNotFoundError(f"{data}: no dataset here (expected dataset.json)")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    runs = contact_comparison(data, args.height_cm / 100, args.label, seed=args.seed)
+    png = plot_contact_comparison(runs, out / "eraser_contact.png")
+    summary = {
+        "command": f"vfil eraser-contact --data {data} --height-cm {args.height_cm:g} "
+        f"--label {args.label:g} --seed {args.seed} --out {out}",
+        "runs": [
+            {
+                "eraser_contact": r.eraser_contact,
+                "success": r.result.success,
+                "reason": r.result.reason,
+                "grasp_time_s": r.result.grasp_time_s,
+                "achieved_frequency_hz": r.result.achieved_frequency_hz,
+                **{k: round(v, 4) for k, v in r.stats.items()},
+            }
+            for r in runs
+        ],
+    }
+    write_json_atomically(out / "eraser_contact.json", summary)
+    for r in summary["runs"]:
+        print(json.dumps(r))
+    print(f"figure: {png}")
+    return 0
+
+
 def _cmd_reproduce(args: argparse.Namespace) -> int:
     from vfil.eval.reproduce import ReproduceConfig, reproduce
 
@@ -305,6 +338,20 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ev.add_argument("--quiet", action="store_true", help="no progress bar")
     ev.set_defaults(func=_cmd_evaluate)
+
+    ec = sub.add_parser(
+        "eraser-contact",
+        help="play one demonstration back with the rigid-box and the felt eraser; draw both",
+        description="Replays the 0.6 Hz demonstration at the board height, time-scaled to the "
+        "label, once with the eraser as one rigid box and once as the compliant felt pad, and "
+        "writes eraser_contact.png (normal force, tilt, contact state) and eraser_contact.json.",
+    )
+    ec.add_argument("--data", required=True, help="demonstration dataset (from `vfil collect`)")
+    ec.add_argument("--out", required=True, help="output directory")
+    ec.add_argument("--height-cm", type=_positive_float, default=10.0, help="default 10")
+    ec.add_argument("--label", type=_positive_float, default=1.4, help="Hz (default 1.4)")
+    ec.add_argument("--seed", type=int, default=0, help="trial variation seed (default 0)")
+    ec.set_defaults(func=_cmd_eraser_contact)
 
     from vfil.train.commands import add_train_parser, add_validate_parser
 
