@@ -7,6 +7,7 @@ import json
 import sys
 import time
 from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -145,6 +146,7 @@ def resolve_checkpoint(run: str) -> Path:
 def _cmd_evaluate(args: argparse.Namespace) -> int:
     from vfil.eval.protocol import EvaluationPlan, Sources
     from vfil.eval.run import run_evaluation
+    from vfil.eval.trial import TrialConfig
     from vfil.teleop.collect import parse_list
 
     methods = tuple(m.strip() for m in args.methods.split(",") if m.strip())
@@ -170,8 +172,13 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         threaded_model=args.threaded,
     )
     out = Path(args.out)
+    config = TrialConfig()
+    if args.eraser != config.rig.sim.scene.eraser_contact:
+        sim = config.rig.sim
+        scene = replace(sim.scene, eraser_contact=args.eraser)
+        config = replace(config, rig=replace(config.rig, sim=replace(sim, scene=scene)))
     results, elapsed = run_evaluation(
-        out, plan, sources, workers=args.workers, show_progress=not args.quiet
+        out, plan, sources, config, workers=args.workers, show_progress=not args.quiet
     )
     print((out / "table.md").read_text())
     print(f"{len(results)} trials in {elapsed:.1f} s; results in {out / 'results.json'}")
@@ -335,6 +342,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--threaded",
         action="store_true",
         help="run the model on its own thread, as the real-time runtime does",
+    )
+    ev.add_argument(
+        "--eraser",
+        choices=("felt", "box"),
+        default="felt",
+        help="eraser contact model: the compliant felt pad (default) or the earlier rigid box "
+        "(docs/task.md)",
     )
     ev.add_argument("--quiet", action="store_true", help="no progress bar")
     ev.set_defaults(func=_cmd_evaluate)

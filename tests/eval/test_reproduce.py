@@ -57,7 +57,7 @@ def test_tables_plots_and_report(smoke_run):
         assert title in table
     # Each method: the paper's table, the on-tempo table and the failure reasons, with Totals.
     assert table.count("\n| Total | ") == 9
-    assert table.count(", on tempo**") == 3
+    assert table.count(", on tempo** (successes") == 3
     assert table.count("**Failure reasons: ") == 3
     results = json.loads((smoke_run / "eval" / "results.json").read_text())
     assert all((r["reason"] is None) == r["on_tempo"] for r in results)

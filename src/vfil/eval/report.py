@@ -9,6 +9,7 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 
+from vfil.eval.statistics import wilson_interval
 from vfil.eval.trial import FAILURE_REASONS, TrialResult
 from vfil.plotting import save_figure_atomically
 
@@ -20,7 +21,11 @@ METHOD_TITLES = {
 
 
 def _cell(k: int, n: int) -> str:
-    return f"{k}/{n} ({100 * k / n:.0f} %)" if n else "–"
+    """``k/n (p %, lo–hi)`` with the 95 % Wilson interval in per cent."""
+    if not n:
+        return "–"
+    lo, hi = wilson_interval(k, n)
+    return f"{k}/{n} ({100 * k / n:.0f} %, {100 * lo:.0f}–{100 * hi:.0f})"
 
 
 def success_table(results: Sequence[TrialResult], method: str, on_tempo: bool = False) -> str:
@@ -37,7 +42,12 @@ def success_table(results: Sequence[TrialResult], method: str, on_tempo: bool = 
 
     head = "| Height (cm) | " + " | ".join(f"{f:g} Hz" for f in labels) + " | Total |"
     title = METHOD_TITLES.get(method, method) + (", on tempo" if on_tempo else "")
-    lines = [f"**{title}**", "", head, "|" + "---|" * (len(labels) + 2)]
+    lines = [
+        f"**{title}** (successes/trials, rate, 95 % Wilson interval in %)",
+        "",
+        head,
+        "|" + "---|" * (len(labels) + 2),
+    ]
     for h in heights:
         cells = [
             _cell(*count([r for r in rows if r.height_cm == h and r.f_label == f])) for f in labels
