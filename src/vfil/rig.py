@@ -98,14 +98,23 @@ class Rig:
         return ctrl
 
     def bilateral_step(self) -> tuple[np.ndarray, np.ndarray]:
-        """One 4-channel period: read encoders, control, command, advance the world."""
-        sim = self.sim
-        if self.bilateral is None or sim.leader is None:
+        """One 4-channel period: read encoders, control, command, advance the world.
+
+        Returns the leader's and the follower's torque commands (N·m), copies.
+        """
+        tau = self.bilateral_step_into().copy()
+        return tau[0], tau[1]
+
+    def bilateral_step_into(self) -> np.ndarray:
+        """:meth:`bilateral_step` without allocating: torques (N·m), (2, 7), in a buffer.
+
+        The 500 Hz path: the encoders' buffer straight into the controller, its torque buffer
+        straight into the servos. The returned array is overwritten by the next step.
+        """
+        sim, bilateral = self.sim, self.bilateral
+        if bilateral is None:
             raise RuntimeError("this rig has no leader arm: build it with include_leader=True")
-        tau_l, tau_f = self.bilateral.step(
-            sim.leader.read_joint_angles(), sim.follower.read_joint_angles()
-        )
-        sim.leader.command_joint_torques(tau_l)
-        sim.follower.command_joint_torques(tau_f)
+        tau = bilateral.step_into(sim.encoder_angles_rad)
+        sim.command_all(tau)
         sim.step()
-        return tau_l, tau_f
+        return tau

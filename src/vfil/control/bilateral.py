@@ -8,6 +8,8 @@ leader during teleoperation, a learned model during autonomous operation.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from vfil.control.joint import GravityFn, JointController, JointGains, JointState
@@ -22,10 +24,23 @@ class BilateralController:
     def __init__(self, gains: JointGains, control_period_s: float, gravity: GravityFn) -> None:
         self.joints = JointController(gains, control_period_s, gravity, rows=2)
         self._angles = np.zeros((2, gains.n_joints))
+        j = self.joints
+        # The other side's state: the rows swapped, as views of the controller's own buffers.
+        self._other = (j.theta[::-1], j.omega[::-1], j.tau_res[::-1])
 
     def reset(self, theta_leader_rad: np.ndarray, theta_follower_rad: np.ndarray) -> None:
         """Starts both arms' observers at the given angles (rad)."""
         self.joints.reset(np.stack([theta_leader_rad, theta_follower_rad]))
+
+    def step_into(self, angles_rad: np.ndarray) -> np.ndarray:
+        """One control period from both arms' angles (rad), shape (2, n): torques (N·m), (2, n).
+
+        The 500 Hz path: one vectorised pass over both arms on preallocated buffers. The
+        returned array is the controller's buffer, overwritten by the next call.
+        """
+        j = self.joints
+        j.observe(angles_rad)
+        return j.command_into(j.four_channel_into(*self._other))
 
     def step(
         self, theta_leader_rad: np.ndarray, theta_follower_rad: np.ndarray
@@ -34,9 +49,7 @@ class BilateralController:
         angles = self._angles
         angles[0] = theta_leader_rad
         angles[1] = theta_follower_rad
-        state = self.joints.observe(angles)
-        other = JointState(state.theta[::-1], state.omega[::-1], state.tau[::-1])
-        tau = self.joints.command(self.joints.four_channel(other))
+        tau = self.step_into(angles).copy()
         return tau[0], tau[1]
 
     def side(self, row: int) -> JointState:
@@ -50,28 +63,44 @@ class FollowerController:
 
     def __init__(self, gains: JointGains, control_period_s: float, gravity: GravityFn) -> None:
         self.joints = JointController(gains, control_period_s, gravity, rows=1)
+        j = self.joints
+        self.state = JointState(j.theta[0], j.omega[0], j.tau_res[0])
 
     def reset(self, theta_rad: np.ndarray) -> None:
         """Starts the observers at the given angles (rad)."""
         self.joints.reset(theta_rad)
 
     def observe(self, theta_rad: np.ndarray) -> JointState:
-        """Updates the follower's observers from encoder angles (rad) and returns its state."""
-        s = self.joints.observe(theta_rad)
-        return JointState(s.theta[0], s.omega[0], s.tau[0])
+        """Updates the follower's observers from encoder angles (rad) and returns its state.
+
+        The state is :attr:`state`, views of the controller's buffers (updated in place by the
+        next call): copy what you keep.
+        """
+        self.joints.observe(theta_rad)
+        return self.state
+
+    def torque(self, leader: JointState) -> np.ndarray:
+        """Torque (N·m), shape (n,), toward ``leader`` with the 4-channel law, in a buffer.
+
+        The 500 Hz path of :meth:`command`: the returned array is the controller's buffer,
+        overwritten by the next call. A non-finite leader state raises ``ValueError`` before
+        any state changes.
+        """
+        j = self.joints
+        acc = j.four_channel_into(leader.theta, leader.omega, leader.tau)
+        # Any non-finite input makes θ̈_ref non-finite, so one sum screens all three arrays.
+        if not math.isfinite(np.add.reduce(acc, axis=None)):
+            _check_finite(leader)
+        return j.command_into(acc)[0]
 
     def command(self, leader: JointState) -> np.ndarray:
         """Torque (N·m) that drives the follower toward ``leader`` with the 4-channel law."""
-        reference = JointState(
-            np.asarray(leader.theta).reshape(1, -1),
-            np.asarray(leader.omega).reshape(1, -1),
-            np.asarray(leader.tau).reshape(1, -1),
-        )
-        for name, value in (
-            ("theta", reference.theta),
-            ("omega", reference.omega),
-            ("tau", reference.tau),
-        ):
-            if not np.isfinite(value).all():
-                raise ValueError(f"leader state '{name}' is not finite: {value.ravel().tolist()}")
-        return self.joints.command(self.joints.four_channel(reference))[0]
+        return self.torque(leader).copy()
+
+
+def _check_finite(leader: JointState) -> None:
+    """Raises ``ValueError`` naming the first non-finite part of a leader state."""
+    for name in ("theta", "omega", "tau"):
+        value = np.asarray(getattr(leader, name))
+        if not np.isfinite(value).all():
+            raise ValueError(f"leader state '{name}' is not finite: {value.ravel().tolist()}")

@@ -24,6 +24,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+#: Gravity torque (N·m) of angles (rad), shape (rows, n_joints) in and out. An object that also
+#: has ``into(theta, out)`` (as :class:`vfil.robot.dynamics.GravityModel`) is asked to write into
+#: the controller's buffer instead, with the same numbers.
 GravityFn = Callable[[np.ndarray], np.ndarray]
 
 
@@ -122,6 +125,7 @@ class JointController:
         self._viscous = np.asarray(gains.viscous_friction)
         self._coulomb = np.asarray(gains.coulomb_friction_nm)
         self._inv_vscale = 1.0 / gains.coulomb_velocity_scale_rad_s
+        self._neg_limit = -self._limit
         self.theta = np.zeros(shape)
         self.omega = np.zeros(shape)
         self.tau_ref = np.zeros(shape)
@@ -132,6 +136,12 @@ class JointController:
         self._gain_omega = np.zeros((2, *shape))
         self._inputs = np.zeros((2, *shape))
         self._tmp = np.zeros(shape)
+        self._model = np.zeros(shape)  # modelled gravity + friction (N·m)
+        self._acc = np.zeros(shape)  # θ̈_ref of the last four_channel_into (rad/s²)
+        self._gravity_into: Callable[[np.ndarray, np.ndarray], object] | None = getattr(
+            gravity, "into", None
+        )
+        self.state = JointState(self.theta, self.omega, self.tau_res)
         self._initialised = False
 
     def reset(self, theta_rad: np.ndarray | None = None) -> None:
@@ -152,39 +162,81 @@ class JointController:
         self._initialised = True
 
     def observe(self, theta_rad: np.ndarray) -> JointState:
-        """Updates velocity and both observers from new encoder angles (rad); returns the state."""
-        theta = np.asarray(theta_rad, dtype=float).reshape(self.theta.shape)
+        """Updates velocity and both observers from new encoder angles (rad); returns the state.
+
+        The state is :attr:`state`, whose arrays are this controller's buffers (updated in
+        place by the next call): copy what you keep.
+        """
+        theta = np.asarray(theta_rad, dtype=float)
+        if theta.shape != self.theta.shape:
+            theta = theta.reshape(self.theta.shape)
         if not self._initialised:
             self._initialise(theta)
-        omega, tmp = self.omega, self._tmp
+        omega, tmp, model = self.omega, self._tmp, self._model
         # Pseudo-derivative: ω ← a·ω + (1−a)/T·Δθ.
         np.subtract(theta, self.theta, out=tmp)
         tmp *= self._b_v
         omega *= self._a_v
         omega += tmp
-        self.theta[:] = theta
+        np.copyto(self.theta, theta)
         # Filter inputs: τ_ref + g·J_n·ω for the DOB; minus modelled gravity and friction for
         # the RFOB. τ_ref is the (saturated) torque applied over the last period.
         gain_omega = np.multiply(self._obs_gain, omega, out=self._gain_omega)
         inputs = np.add(gain_omega, self.tau_ref, out=self._inputs)
-        model = self._gravity(theta)
-        model += self._viscous * omega
-        model += self._coulomb * np.tanh(omega * self._inv_vscale)
+        if self._gravity_into is not None:
+            self._gravity_into(theta, model)
+        else:
+            np.copyto(model, self._gravity(theta))
+        np.multiply(self._viscous, omega, out=tmp)
+        model += tmp
+        np.multiply(omega, self._inv_vscale, out=tmp)
+        np.tanh(tmp, out=tmp)
+        tmp *= self._coulomb
+        model += tmp
         inputs[1] -= model
         # x ← α·x + (1−α)·u, then τ̂ = x − g·J_n·ω.
         inputs -= self._filters
         inputs *= self._obs_blend
         self._filters += inputs
         np.subtract(self._filters, gain_omega, out=self._estimates)
-        return JointState(self.theta, self.omega, self.tau_res)
+        return self.state
+
+    def command_into(self, acceleration_ref: np.ndarray) -> np.ndarray:
+        """τ_ref = J_n·θ̈_ref + τ̂_dis, saturated (N·m), written into :attr:`tau_ref` (returned).
+
+        The returned array is the controller's buffer, overwritten by the next call.
+        """
+        tau = np.multiply(self._J, acceleration_ref, out=self.tau_ref)
+        tau += self.tau_dis
+        # np.clip's arithmetic (max with the lower limit, then min with the upper), without
+        # its Python wrapper; NaN propagates as through np.clip.
+        np.maximum(tau, self._neg_limit, out=tau)
+        np.minimum(tau, self._limit, out=tau)
+        return tau
 
     def command(self, acceleration_ref: np.ndarray) -> np.ndarray:
         """τ_ref = J_n·θ̈_ref + τ̂_dis, saturated at the servo limit (N·m); remembered for the DOB."""
-        tau = self._J * acceleration_ref
-        tau += self.tau_dis
-        np.clip(tau, -self._limit, self._limit, out=tau)
-        self.tau_ref[:] = tau
-        return tau
+        acc = np.asarray(acceleration_ref)
+        tau = self.command_into(acc)
+        return tau.reshape(np.broadcast_shapes(self._J.shape, acc.shape)).copy()
+
+    def four_channel_into(
+        self, theta_ref: np.ndarray, omega_ref: np.ndarray, tau_ref: np.ndarray
+    ) -> np.ndarray:
+        """θ̈_ref (rad/s²) of :meth:`four_channel` from the other side's θ, ω, τ, in a buffer.
+
+        The returned array is the controller's buffer, overwritten by the next call.
+        """
+        acc, tmp = self._acc, self._tmp
+        np.subtract(theta_ref, self.theta, out=acc)
+        acc *= self._half_kp
+        np.subtract(omega_ref, self.omega, out=tmp)
+        tmp *= self._half_kd
+        acc += tmp
+        np.add(tau_ref, self.tau_res, out=tmp)
+        tmp *= self._half_kf_over_J
+        acc -= tmp
+        return acc
 
     def four_channel(self, reference: JointState) -> np.ndarray:
         """4-channel law toward ``reference`` (the other side's state); returns θ̈_ref (rad/s²).
@@ -192,10 +244,7 @@ class JointController:
         θ̈_ref = ½·Kp·(θ_ref − θ) + ½·Kd·(ω_ref − ω) − ½·(Kf/J_n)·(τ_ref + τ̂_res): position
         synchronisation and action–reaction, the same law on the leader and the follower.
         """
-        acc = self._half_kp * (reference.theta - self.theta)
-        acc += self._half_kd * (reference.omega - self.omega)
-        acc -= self._half_kf_over_J * (reference.tau + self.tau_res)
-        return acc
+        return self.four_channel_into(reference.theta, reference.omega, reference.tau).copy()
 
     def position_control(
         self, theta_ref: np.ndarray, omega_ref: np.ndarray | None = None

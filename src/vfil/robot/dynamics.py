@@ -45,6 +45,38 @@ class GravityModel:
         self._finger_b_q = np.array([qpos(p + "finger_b") for p in prefixes])
         self._finger_b_dof = np.array([dof(p + "finger_b") for p in prefixes])
         self._bias = np.zeros(m.nv)
+        # Per row count k: the index arrays and a buffer for finger b's load, made once.
+        self._by_rows = [
+            (
+                self._qadr[:k],
+                self._finger_b_q[:k],
+                self._dofadr[:k],
+                self._finger_b_dof[:k],
+                np.zeros(k),
+            )
+            for k in range(rows + 1)
+        ]
+
+    def into(self, theta_rad: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """Gravity torques (N·m) for angles (rad) of shape (k, 7), k <= rows, written to ``out``.
+
+        The same numbers as calling the model, without allocating: the 500 Hz path.
+        """
+        k = theta_rad.shape[0]
+        if k > self.rows:
+            raise ValueError(f"GravityModel built for {self.rows} arm(s), got {k}")
+        qadr, finger_q, dofadr, finger_dof, finger_load = self._by_rows[k]
+        m, d, bias = self._model, self._data, self._bias
+        qpos = d.qpos
+        qpos[qadr] = theta_rad
+        qpos[finger_q] = theta_rad[:, -1]
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_comPos(m, d)
+        mujoco.mj_rne(m, d, 0, bias)
+        np.take(bias, dofadr, out=out)
+        np.take(bias, finger_dof, out=finger_load)
+        out[:, -1] += finger_load
+        return out
 
     def __call__(self, theta_rad: np.ndarray) -> np.ndarray:
         """Gravity torques for angles of shape (7,) or (k, 7) with k <= rows (N·m).
@@ -53,18 +85,7 @@ class GravityModel:
         """
         theta = np.asarray(theta_rad, dtype=float)
         rows = theta.reshape(-1, N_CONTROLLED)
-        k = rows.shape[0]
-        if k > self.rows:
-            raise ValueError(f"GravityModel built for {self.rows} arm(s), got {k}")
-        m, d = self._model, self._data
-        d.qpos[self._qadr[:k]] = rows
-        d.qpos[self._finger_b_q[:k]] = rows[:, -1]
-        mujoco.mj_kinematics(m, d)
-        mujoco.mj_comPos(m, d)
-        mujoco.mj_rne(m, d, 0, self._bias)
-        out = self._bias[self._dofadr[:k]]
-        out[:, -1] += self._bias[self._finger_b_dof[:k]]
-        return out.reshape(theta.shape)
+        return self.into(rows, np.empty(rows.shape)).reshape(theta.shape)
 
 
 class Kinematics:

@@ -25,6 +25,11 @@ class Arm(ABC):
     def read_joint_angles(self) -> np.ndarray:
         """Returns the encoder reading of every controlled joint (rad), quantized."""
 
+    def read_joint_angles_into(self, out: np.ndarray) -> np.ndarray:
+        """Writes the encoder reading (rad) into ``out`` and returns it; override to skip a copy."""
+        out[...] = self.read_joint_angles()
+        return out
+
     @abstractmethod
     def command_joint_torques(self, torque_nm: np.ndarray) -> None:
         """Sends torque commands (N·m); the servo saturates them at its limits.

@@ -116,6 +116,11 @@ class SimArm(Arm):
         """Returns the encoder reading of every controlled joint (rad)."""
         return self._sim._encoder(self._index)
 
+    def read_joint_angles_into(self, out: np.ndarray) -> np.ndarray:
+        """Writes the encoder reading (rad) into ``out`` (7,) and returns it (no allocation)."""
+        np.copyto(out, self._sim._encoders[self._index])
+        return out
+
     def command_joint_torques(self, torque_nm: np.ndarray) -> None:
         """Stores the torque command (N·m) for the next physics interval."""
         self._sim._set_command(self._index, torque_nm)
@@ -126,7 +131,7 @@ class SimArm(Arm):
 
     def release_hold(self) -> None:
         """Returns from the servo's position hold to torque control."""
-        self._sim._holding[self._index] = False
+        self._sim._release_hold(self._index)
 
     @property
     def holding(self) -> bool:
@@ -204,6 +209,21 @@ class BilateralSim(ArmPair):
             raise RuntimeError("unexpected actuator order in the generated model")
         self._hold_kp = _HOLD_KP * np.asarray(cfg.arm.nominal_inertia)
         self._hold_kd = _HOLD_KD * np.asarray(cfg.arm.nominal_inertia)
+        # The 500 Hz path's buffers and MjData views, made once and updated in place.
+        shape = (n_arms, N_CONTROLLED)
+        self._neg_limits2 = -self._limits2
+        self._substeps = cfg.substeps
+        self._noise_std = cfg.sensors.torque_noise_std_nm
+        self._qpos = self.data.qpos
+        self._ctrl = self.data.ctrl[: n_arms * N_CONTROLLED].reshape(shape)
+        self._command = np.zeros(shape)
+        self.applied_torque_nm = np.zeros(shape)
+        self._holding = np.zeros(n_arms, dtype=bool)
+        self._any_holding = False
+        self._hold_angles = np.zeros(shape)
+        self._encoders = np.zeros(shape)
+        self._encoders_view = self._encoders.view()
+        self._encoders_view.flags.writeable = False
         self.leader: SimArm | None = SimArm(self, 0, "leader") if n_arms == 2 else None
         self.follower = SimArm(self, n_arms - 1, "follower")
         self.arms = tuple(a for a in (self.leader, self.follower) if a is not None)
@@ -223,10 +243,9 @@ class BilateralSim(ArmPair):
         for arm in range(n):
             self.data.qpos[self._qadr[arm]] = q0
             self.data.qpos[self._finger_b_q[arm]] = q0[-1]
-        self._command = np.zeros((n, N_CONTROLLED))
-        self.applied_torque_nm = np.zeros((n, N_CONTROLLED))
-        self._holding = np.zeros(n, dtype=bool)
-        self._hold_angles = np.zeros((n, N_CONTROLLED))
+        for buffer in (self._command, self.applied_torque_nm, self._holding, self._hold_angles):
+            buffer.fill(0)
+        self._any_holding = False
         self._steps = 0
         self._noise = np.zeros((0, n, N_CONTROLLED))
         self._noise_index = 0
@@ -243,15 +262,19 @@ class BilateralSim(ArmPair):
         """Control periods since reset."""
         return self._steps
 
+    @property
+    def encoder_angles_rad(self) -> np.ndarray:
+        """All arms' encoder readings (rad), (n_arms, 7): a read-only view updated each step."""
+        return self._encoders_view
+
     # --- the interface's internals ------------------------------------------------------
     def _read_encoders(self) -> None:
         """Samples both arms' encoders (rad, quantized) once per control period."""
-        q = self.data.qpos[self._qadr]
+        q = np.take(self._qpos, self._qadr, out=self._encoders)
         if self._counts_per_rad:
             q *= self._counts_per_rad
             np.rint(q, out=q)
             q /= self._counts_per_rad
-        self._encoders = q
 
     def _encoder(self, arm: int) -> np.ndarray:
         return self._encoders[arm].copy()
@@ -272,13 +295,34 @@ class BilateralSim(ArmPair):
                 f"{self.arms[arm].name}: torque command has shape {tau.shape}, expected "
                 f"({N_CONTROLLED},)"
             )
-        if not math.isfinite(tau.sum()):  # NaN and ±inf propagate through the sum
+        if not math.isfinite(np.add.reduce(tau)):  # NaN and ±inf propagate through the sum
             self._refuse(arm, tau)
         self._command[arm] = tau
+
+    def command_all(self, torque_nm: np.ndarray) -> None:
+        """Stores every arm's torque command (N·m), shape (n_arms, 7), in one call.
+
+        The same checks as :meth:`SimArm.command_joint_torques` arm by arm: a non-finite value
+        refuses that arm's command (and, as there, the leader's is checked first).
+        """
+        if torque_nm.shape != self._command.shape:
+            raise ValueError(
+                f"torque commands have shape {torque_nm.shape}, expected {self._command.shape}"
+            )
+        if math.isfinite(np.add.reduce(torque_nm, axis=None)):
+            np.copyto(self._command, torque_nm)
+        else:  # find the arm, refuse it, as the per-arm calls would
+            for arm in range(self._n_arms):
+                self._set_command(arm, torque_nm[arm])
+
+    def _release_hold(self, arm: int) -> None:
+        self._holding[arm] = False
+        self._any_holding = bool(self._holding.any())
 
     def _start_hold(self, arm: int) -> None:
         if not self._holding[arm]:
             self._holding[arm] = True
+            self._any_holding = True
             self._hold_angles[arm] = self.data.qpos[self._qadr[arm]]
         self._command[arm] = 0.0
 
@@ -296,14 +340,18 @@ class BilateralSim(ArmPair):
         )
 
     def _servo_torques(self) -> np.ndarray:
-        """What the servos apply: held or commanded, quantized, noisy, saturated (N·m)."""
+        """What the servos apply: held or commanded, quantized, noisy, saturated (N·m).
+
+        Written into :attr:`applied_torque_nm` (returned), in place.
+        """
+        tau = self.applied_torque_nm
         if self._quantize_torque:
-            tau = self._command * self._inv_lsb
+            np.multiply(self._command, self._inv_lsb, out=tau)
             np.rint(tau, out=tau)
             tau *= self._lsb
         else:
-            tau = self._command.copy()
-        if self._holding.any():
+            np.copyto(tau, self._command)
+        if self._any_holding:
             d = self.data
             for arm in np.flatnonzero(self._holding):
                 q = d.qpos[self._qadr[arm]]
@@ -313,19 +361,19 @@ class BilateralSim(ArmPair):
                     - self._hold_kd * qd
                     + d.qfrc_bias[self._dofadr[arm]]
                 )
-        if self.config.sensors.torque_noise_std_nm:
+        if self._noise_std:
             tau += self._next_noise()
-        np.clip(tau, -self._limits2, self._limits2, out=tau)
+        # np.clip's arithmetic (max with the lower limit, then min with the upper).
+        np.maximum(tau, self._neg_limits2, out=tau)
+        np.minimum(tau, self._limits2, out=tau)
         return tau
 
     def step(self) -> None:
         """Advances the world one control period with the torques held (zero-order hold)."""
-        tau = self._servo_torques()
-        self.applied_torque_nm = tau
-        self.data.ctrl[: self._n_arms * N_CONTROLLED] = tau.ravel()
-        mujoco.mj_step(self.model, self.data, nstep=self.config.substeps)
+        np.copyto(self._ctrl, self._servo_torques())
+        mujoco.mj_step(self.model, self.data, nstep=self._substeps)
         self._steps += 1
-        if not math.isfinite(self.data.qpos.sum()):
+        if not math.isfinite(np.add.reduce(self._qpos)):
             raise FloatingPointError(
                 f"simulation diverged at t={self.time_s:.3f} s (non-finite state)"
             )

@@ -75,7 +75,9 @@ class AutonomousLoop:
         follower = self.robot.follower
         ctrl = self.controller
         ts = self.control_period_s
-        state = ctrl.observe(follower.read_joint_angles())
+        clock = time.perf_counter
+        angles = follower.read_joint_angles()  # the buffer every period's reading goes into
+        state = ctrl.observe(angles)
         self.leader.start(state)
         overruns = 0
         worst = 0.0
@@ -85,12 +87,12 @@ class AutonomousLoop:
         steps_done = 0
         try:
             for k in range(n_steps):
-                tick = time.perf_counter()
+                tick = clock()
                 if k:
-                    state = ctrl.observe(follower.read_joint_angles())
+                    state = ctrl.observe(follower.read_joint_angles_into(angles))
                 try:
                     command = self.leader.command(k, state)
-                    torque = ctrl.command(command)
+                    torque = ctrl.torque(command)
                     follower.command_joint_torques(torque)
                     self.robot.step()
                 except (PolicyError, ValueError, UnsafeCommandError, FloatingPointError) as exc:
@@ -100,8 +102,9 @@ class AutonomousLoop:
                 steps_done += 1
                 if on_step is not None:
                     on_step(k, state, command)
-                took = time.perf_counter() - tick
-                worst = max(worst, took)
+                took = clock() - tick
+                if took > worst:
+                    worst = took
                 if realtime:
                     deadline += ts
                     now = time.perf_counter()
