@@ -65,6 +65,7 @@ class FollowerController:
         self.joints = JointController(gains, control_period_s, gravity, rows=1)
         j = self.joints
         self.state = JointState(j.theta[0], j.omega[0], j.tau_res[0])
+        self._torque = j.tau_ref[0]  # the row command_into writes
 
     def reset(self, theta_rad: np.ndarray) -> None:
         """Starts the observers at the given angles (rad)."""
@@ -91,7 +92,8 @@ class FollowerController:
         # Any non-finite input makes θ̈_ref non-finite, so one sum screens all three arrays.
         if not math.isfinite(np.add.reduce(acc, axis=None)):
             _check_finite(leader)
-        return j.command_into(acc)[0]
+        j.command_into(acc)
+        return self._torque
 
     def command(self, leader: JointState) -> np.ndarray:
         """Torque (N·m) that drives the follower toward ``leader`` with the 4-channel law."""
