@@ -73,8 +73,8 @@ class GravityModel:
         mujoco.mj_kinematics(m, d)
         mujoco.mj_comPos(m, d)
         mujoco.mj_rne(m, d, 0, bias)
-        np.take(bias, dofadr, out=out)
-        np.take(bias, finger_dof, out=finger_load)
+        bias.take(dofadr, out=out)
+        bias.take(finger_dof, out=finger_load)
         out[:, -1] += finger_load
         return out
 

@@ -270,7 +270,7 @@ class BilateralSim(ArmPair):
     # --- the interface's internals ------------------------------------------------------
     def _read_encoders(self) -> None:
         """Samples both arms' encoders (rad, quantized) once per control period."""
-        q = np.take(self._qpos, self._qadr, out=self._encoders)
+        q = self._qpos.take(self._qadr, out=self._encoders)
         if self._counts_per_rad:
             q *= self._counts_per_rad
             np.rint(q, out=q)
