@@ -83,9 +83,10 @@ def test_command_all_refuses_like_the_per_arm_commands_and_holds_identically():
 
 
 #: sha256 of ``drive(Rig(demo_rig_config(seed=5)), 3000)`` computed with the code of main at
-#: 3f8be73, before the fast path, with these library versions (other builds may round
-#: differently, so elsewhere only the side-by-side test above applies).
-MAIN_DIGEST = {("4.0.1", "2.4.6"): "6b5fe6ce65734e87"}
+#: c4348d6 (the felt eraser), before the fast path, with these library versions (other builds
+#: may round differently, so elsewhere only the side-by-side test above applies). At 3f8be73,
+#: with the rigid-box eraser, it was 6b5fe6ce65734e87.
+MAIN_DIGEST = {("4.0.1", "2.4.6"): "f29d8eb2d7332617"}
 
 
 def test_bilateral_run_matches_the_digest_recorded_on_main():
