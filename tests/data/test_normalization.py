@@ -531,3 +531,18 @@ def test_property_resampling_spans_the_recording(n: int, source: float, target: 
     assert out[-1] <= end * (1 + 1e-9)
     assert out[-1] + 1 / target > end * (1 - 1e-9)  # the next uniform sample would be past the end
     np.testing.assert_allclose(out, np.arange(out.size) / target, rtol=1e-9, atol=1e-12)
+
+
+def test_period_average_is_a_causal_box_of_one_model_period():
+    from vfil.data.normalization import period_average
+
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(100, 3))
+    mask = np.array([False, True, True])
+    out = period_average(x, mask, 20)
+    np.testing.assert_array_equal(out[:, 0], x[:, 0])  # unmarked columns untouched
+    for i in (0, 5, 19, 20, 57, 99):
+        lo = max(0, i - 19)
+        np.testing.assert_allclose(out[i, 1:], x[lo : i + 1, 1:].mean(axis=0), atol=1e-12)
+    constant = np.ones((30, 3))
+    np.testing.assert_allclose(period_average(constant, mask, 20), constant)

@@ -180,3 +180,21 @@ def test_collate_gives_float32_tensors() -> None:
     seqs = build_sequences(wiping_episode(0.6), "cfil", 0)[:3]
     batch = collate(scale_sequences(seqs, fit_scaler(seqs)))
     assert batch.inputs.dtype == torch.float32 and batch.mask.dtype == torch.float32
+
+
+def test_averaged_observations_change_only_the_follower_omega_and_tau_inputs():
+    from dataclasses import replace as _replace
+
+    from vfil.data.normalization import NormalizationConfig
+    from vfil.train.sequences import build_sequences
+
+    episode = wiping_episode(0.8)
+    plain = build_sequences(episode, "vfil", 0, NormalizationConfig())
+    averaged = build_sequences(
+        episode, "vfil", 0, _replace(NormalizationConfig(), average_observations=True)
+    )
+    for a, b in zip(plain, averaged, strict=True):
+        np.testing.assert_array_equal(a.targets, b.targets)  # what is predicted is unchanged
+        np.testing.assert_array_equal(a.inputs[:, :7], b.inputs[:, :7])  # θ sampled
+        np.testing.assert_array_equal(a.inputs[:, 21], b.inputs[:, 21])  # the label
+    assert not np.array_equal(plain[3].inputs[:, 7:21], averaged[3].inputs[:, 7:21])

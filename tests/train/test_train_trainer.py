@@ -103,6 +103,7 @@ def test_run_directory_holds_csv_png_checkpoints_and_no_temporaries(
         "base_frequency_hz": 0.6,
         "model_rate_hz": 25.0,
         "sample_rate_hz": 500.0,
+        "average_observations": False,
     }
     assert extra["seed"] == 0 and extra["split_seed"] == 0
     assert extra["epoch"] == result.best_epoch

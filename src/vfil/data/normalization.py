@@ -60,6 +60,7 @@ __all__ = [
     "normalize_cfil",
     "normalize_velocity",
     "normalize_vfil",
+    "period_average",
     "real_time_model_rate_hz",
     "resample_linear",
     "resampled_length",
@@ -159,9 +160,16 @@ class NormalizationConfig:
     """Learning-model rate F (Hz) in normalized time (real time: f·F/f0 under VFIL)."""
     sample_rate_hz: float = 500.0
     """Recording rate fs (Hz) of the demonstrations."""
+    average_observations: bool = False
+    """Average the follower's ω and τ inputs over one model period (in normalized time under
+    VFIL) instead of sampling them: an anti-alias decimation the runtime repeats exactly."""
 
     def __post_init__(self) -> None:
         """Check every rate is finite and > 0 and that fs/F is an integer >= 1."""
+        if not isinstance(self.average_observations, bool):
+            raise NormalizationError(
+                f"average_observations must be True or False, got {self.average_observations!r}"
+            )
         f0 = _positive_finite(self.base_frequency_hz, "base_frequency_hz")
         rate = _positive_finite(self.model_rate_hz, "model_rate_hz")
         fs = _positive_finite(self.sample_rate_hz, "sample_rate_hz")
@@ -260,6 +268,30 @@ def split_offsets(samples: ArrayLike, factor: int) -> list[NDArray[np.float64]]:
             f"need at least {step} samples"
         )
     return [array[offset::step].copy() for offset in range(step)]
+
+
+def period_average(samples: ArrayLike, columns: ArrayLike, factor: int) -> NDArray[np.float64]:
+    """Causal mean of the marked ``columns`` over the last ``factor`` rows (fewer at the start).
+
+    On a normalized series (rows 1/fs apart in normalized time) a window of ``factor = fs/F``
+    rows is exactly one model period, at every label: the anti-alias decimation of the model's
+    observations that the runtime repeats by averaging the control steps since the last model
+    step. Unmarked columns are copied unchanged.
+    """
+    array = _as_samples(samples)
+    mask = _as_mask(columns, array.shape[1])
+    width = _as_factor(factor)
+    out = array.copy()
+    if not mask.any():
+        return out
+    chosen = array[:, mask]
+    cumulative = np.cumsum(chosen, axis=0)
+    n = array.shape[0]
+    counts = np.minimum(np.arange(1, n + 1), width)[:, None]
+    window = cumulative.copy()
+    window[width:] -= cumulative[:-width]
+    out[:, mask] = window / counts
+    return out
 
 
 def _min_vfil_samples(ratio: float, factor: int, fs: float) -> int:

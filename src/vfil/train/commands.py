@@ -12,6 +12,7 @@ handlers raise ValueError (TrainingError, DatasetError, CheckpointError) for the
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 from typing import Any
@@ -121,6 +122,13 @@ def add_train_parser(subparsers: Any) -> argparse.ArgumentParser:
         help="noise std on the scaled label input, one draw per sequence (default: preset, "
         "1.0 for quick)",
     )
+    p.add_argument(
+        "--average-observations",
+        choices=("on", "off"),
+        default=None,
+        help="average the follower's ω and τ inputs over one model period (in normalized time "
+        "under VFIL), in training and at run time alike (default: preset)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run_train)
     return p
@@ -141,7 +149,13 @@ def _config_from_args(args: argparse.Namespace) -> TrainConfig:
         value = getattr(args, option)
         if value is not None:
             overrides[name] = value
-    return TrainConfig.from_preset(args.preset, **overrides)
+    config = TrainConfig.from_preset(args.preset, **overrides)
+    if args.average_observations is not None:
+        normalization = dataclasses.replace(
+            config.normalization, average_observations=args.average_observations == "on"
+        )
+        config = dataclasses.replace(config, normalization=normalization)
+    return config
 
 
 def run_train(args: argparse.Namespace) -> int:

@@ -32,7 +32,14 @@ import numpy as np
 import torch
 
 from vfil.data import Episode
-from vfil.data.normalization import NormalizationConfig, normalize_cfil, normalize_vfil
+from vfil.data.normalization import (
+    NormalizationConfig,
+    normalize_cfil,
+    normalize_vfil,
+    period_average,
+    split_offsets,
+    time_normalize,
+)
 from vfil.model import ChannelScaler
 
 __all__ = [
@@ -80,6 +87,12 @@ VELOCITY_COLUMNS: np.ndarray = np.zeros(OUTPUT_SIZE, dtype=bool)
 VELOCITY_COLUMNS[NUM_JOINTS : 2 * NUM_JOINTS] = True
 VELOCITY_COLUMNS[4 * NUM_JOINTS : 5 * NUM_JOINTS] = True
 VELOCITY_COLUMNS.flags.writeable = False
+
+AVERAGED_COLUMNS: np.ndarray = np.zeros(OUTPUT_SIZE, dtype=bool)
+"""(42,) bool: the follower's ω and τ, the observations averaged over one model period when
+``NormalizationConfig.average_observations`` is on (θ is sampled: it is what the law tracks)."""
+AVERAGED_COLUMNS[NUM_JOINTS : 3 * NUM_JOINTS] = True
+AVERAGED_COLUMNS.flags.writeable = False
 
 
 def check_method(method: object) -> Method:
@@ -148,6 +161,11 @@ def build_sequences(
         pieces = normalize_vfil(samples, VELOCITY_COLUMNS, label, cfg)
     else:
         pieces = normalize_cfil(samples, VELOCITY_COLUMNS, cfg)
+    input_pieces = pieces
+    if cfg.average_observations:
+        series = time_normalize(samples, VELOCITY_COLUMNS, label, cfg) if m == "vfil" else samples
+        factor = cfg.downsample_factor
+        input_pieces = split_offsets(period_average(series, AVERAGED_COLUMNS, factor), factor)
     shortest = min(p.shape[0] for p in pieces)
     if shortest < 2:
         raise ValueError(
@@ -156,9 +174,9 @@ def build_sequences(
             "input → next-step pair"
         )
     out = []
-    for offset, rows in enumerate(pieces):
+    for offset, (rows, observed) in enumerate(zip(pieces, input_pieces, strict=True)):
         inputs = np.empty((rows.shape[0] - 1, INPUT_SIZE), dtype=np.float64)
-        inputs[:, :-1] = rows[:-1, _FOLLOWER]
+        inputs[:, :-1] = observed[:-1, _FOLLOWER]
         inputs[:, -1] = label
         targets = np.ascontiguousarray(rows[1:])
         for a in (inputs, targets):
