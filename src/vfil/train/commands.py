@@ -17,7 +17,7 @@ import sys
 from typing import Any
 
 from vfil.train.sequences import METHODS
-from vfil.train.trainer import TrainConfig, train
+from vfil.train.trainer import DEVICES, TrainConfig, train
 from vfil.train.validate import validate_run
 
 __all__ = ["add_train_parser", "add_validate_parser", "run_train", "run_validate"]
@@ -62,7 +62,8 @@ def add_train_parser(subparsers: Any) -> argparse.ArgumentParser:
         epilog="Presets: quick (3×64 LSTM, ≤ 50 epochs, 2–3 min on 2 CPU cores), paper "
         "(8×200 as published, ≈ 35 s per epoch, hours on CPU), smoke (tests). --resume "
         "continues RUN/last exactly (epoch count, Adam state, RNG streams); it refuses a run "
-        "whose method, options (--threads excepted) or dataset differ.",
+        "whose method, options (--threads, --device and --snapshot-every excepted) or dataset "
+        "differ.",
     )
     p.add_argument("--data", required=True, help="dataset directory written by `vfil collect`")
     p.add_argument(
@@ -121,6 +122,20 @@ def add_train_parser(subparsers: Any) -> argparse.ArgumentParser:
         help="noise std on the scaled label input, one draw per sequence (default: preset, "
         "1.0 for quick)",
     )
+    p.add_argument(
+        "--device",
+        choices=DEVICES,
+        default=None,
+        help="where to train: cpu (default), cuda (an error without a GPU) or auto (CUDA when "
+        "present); checkpoints are always saved as CPU tensors",
+    )
+    p.add_argument(
+        "--snapshot-every",
+        type=_int_at_least(0),
+        default=None,
+        help="save every N-th epoch and the last to RUN/snapshots/epoch_NNN for `vfil select` "
+        "(default: preset, 5 for quick; 0 saves none)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run_train)
     return p
@@ -137,6 +152,8 @@ def _config_from_args(args: argparse.Namespace) -> TrainConfig:
         ("threads", "threads"),
         ("torque_noise", "torque_noise_std"),
         ("label_noise", "label_noise_std"),
+        ("device", "device"),
+        ("snapshot_every", "snapshot_every"),
     ):
         value = getattr(args, option)
         if value is not None:

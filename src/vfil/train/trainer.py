@@ -9,7 +9,10 @@ A run directory ``RUN`` holds
 - ``last/``: the checkpoint after the latest epoch plus the Adam state
   (``optimizer-<sha256[:16]>.safetensors``, tensors only, no pickle) and the loss history;
 - ``loss.csv`` (epoch, train_loss, val_loss, lr, wall_s) and ``loss.png``, rewritten atomically
-  after every epoch.
+  after every epoch;
+- ``snapshots/epoch_NNN/`` (when ``snapshot_every`` > 0): ordinary checkpoints of every N-th epoch
+  and of the last one, for closed-loop model selection (``vfil select``); each is written into a
+  temporary directory and renamed into place, so a snapshot directory is always whole.
 
 Checkpoint ``extra`` records method, f0, F, fs, the normalization config, preset, seeds,
 dataset path + manifest SHA-256, the split and the epoch, so a checkpoint says how to run it.
@@ -20,7 +23,13 @@ learning rate is a function of e alone. So the state at an epoch boundary is exa
 Adam state, early-stopping counters, history), all of which ``last/`` holds: resuming continues
 the epoch count and gives bit-identical weights to an uninterrupted run (single thread; with
 several threads, torch's CPU kernels are deterministic in practice but not promised). A resume
-must match the run's method, config (``threads`` excepted) and dataset manifest digest.
+must match the run's method, config (``threads``, ``device`` and ``snapshot_every`` excepted: they
+change where and how fast, or what is kept, not what is computed) and dataset manifest digest.
+
+Device: ``device`` "cpu" (the default), "cuda" (refused with one line when no GPU is present) or
+"auto" (CUDA when present). Batches are built and noise is drawn on the CPU, then moved; every
+checkpoint and the optimizer state are saved from CPU tensors, so a run trained on a GPU loads,
+resumes and evaluates on a CPU. CUDA kernels are not bit-identical to the CPU's.
 The optimizer file is named by its content and referenced (with its SHA-256) from the
 checkpoint manifest, whose atomic replacement is the single commit point of ``last/``.
 """
@@ -34,6 +43,8 @@ import hashlib
 import io
 import json
 import math
+import os
+import shutil
 import sys
 import time
 from collections.abc import Iterator, Mapping, Sequence
@@ -85,6 +96,7 @@ from vfil.train.storage import (
 __all__ = [
     "RUN_FORMAT",
     "RUN_FORMAT_VERSION",
+    "SNAPSHOTS_DIR",
     "ResumeMismatchError",
     "RunInfo",
     "TrainConfig",
@@ -95,6 +107,8 @@ __all__ = [
     "learning_rate_at",
     "load_run_checkpoint",
     "read_run_info",
+    "resolve_device",
+    "snapshot_dirs",
     "train",
 ]
 
@@ -103,6 +117,9 @@ RUN_FORMAT_VERSION = 1
 RUN_FILE = "run.json"
 BEST_DIR = "best"
 LAST_DIR = "last"
+SNAPSHOTS_DIR = "snapshots"
+DEVICES: tuple[str, ...] = ("cpu", "cuda", "auto")
+_RESUME_FREE = ("threads", "device", "snapshot_every")  # config fields a resume may change
 LOSS_CSV = "loss.csv"
 LOSS_PNG = "loss.png"
 CSV_COLUMNS = ("epoch", "train_loss", "val_loss", "lr", "wall_s")
@@ -111,6 +128,7 @@ _OPT_SUFFIX = ".safetensors"
 _VAL_BATCH = 64  # validation batch size: no gradients, so bigger batches cost little memory
 _FOLLOWER_INPUTS = slice(0, INPUT_SIZE - 1)  # noise goes on follower θ ω τ, never the label
 _FOLLOWER_TORQUES = slice(14, 21)
+_CPU = torch.device("cpu")
 
 
 # ================================================================================ config
@@ -187,6 +205,11 @@ class TrainConfig:
     """Held-out demonstrations (one per label, alternating heights); 0 trains on all."""
     threads: int = 1
     """torch intra-op threads while training."""
+    device: str = "cpu"
+    """Where to train: "cpu", "cuda" (an error when no GPU is present) or "auto" (CUDA if any)."""
+    snapshot_every: int = 0
+    """Save every N-th epoch (and the last) to RUN/snapshots/epoch_NNN/ for closed-loop model
+    selection; 0 saves none."""
     bucket_by_length: bool = True
     """Batch sequences of similar length together (less padding; VFIL lengths differ by label)."""
     normalization: NormalizationConfig = field(default_factory=NormalizationConfig)
@@ -208,7 +231,11 @@ class TrainConfig:
         _positive_int("max_epochs", self.max_epochs)
         _positive_int("batch_size", self.batch_size)
         _positive_int("threads", self.threads)
-        for name in ("patience", "seed", "split_seed", "val_demos"):
+        if self.device not in DEVICES:
+            raise ValueError(
+                f"TrainConfig.device must be one of {', '.join(DEVICES)}, got {self.device!r}"
+            )
+        for name in ("patience", "seed", "split_seed", "val_demos", "snapshot_every"):
             _nonnegative_int(name, getattr(self, name))
         lr = _float_in("learning_rate", self.learning_rate, 0.0, 1.0, low_open=True)
         frac = _float_in("final_lr_fraction", self.final_lr_fraction, 0.0, 1.0, low_open=True)
@@ -240,6 +267,7 @@ class TrainConfig:
             torque_noise_std=1.5,
             label_noise_std=1.0,
             threads=2,
+            snapshot_every=20,
         )
 
     @classmethod
@@ -264,6 +292,11 @@ class TrainConfig:
         noise, patience 10, never grasping at an unseen label) to VFIL 21/40 and CFIL 1/40.
         After time-wise normalization VFIL hardly needs the label, CFIL needs it to pick its
         speed; both get the same recipe, and README reports both configurations.
+
+        Snapshots every 5 epochs: at most 10 (+ the last) of ≈ 0.2 MB each, so that `vfil
+        select` can probe the epochs the open-loop validation loss would pass over (the best
+        epoch by validation MSE was 11 of 36 for CFIL, 25 of 50 for VFIL) at ≈ 12 short
+        closed-loop trials each.
         """
         return cls(
             preset="quick",
@@ -275,11 +308,13 @@ class TrainConfig:
             torque_noise_std=1.5,
             label_noise_std=1.0,
             threads=1,
+            snapshot_every=5,
         )
 
     @classmethod
     def smoke(cls) -> TrainConfig:
-        """Returns a seconds-long run of the 1 × 8 model for tests (no noise, one thread)."""
+        """Returns a seconds-long run of the 1 × 8 model for tests (no noise, one thread,
+        snapshots at epochs 2 and 4)."""
         return cls(
             preset="smoke",
             model=ModelConfig.smoke(),
@@ -290,6 +325,7 @@ class TrainConfig:
             patience=4,
             input_noise_std=0.0,
             threads=1,
+            snapshot_every=2,
         )
 
     @classmethod
@@ -540,7 +576,9 @@ def _torch_threads(n: int) -> Iterator[None]:
         torch.set_num_threads(before)
 
 
-def _mean_loss(model: F2FL, sequences: Sequence[ScaledSequence]) -> float | None:
+def _mean_loss(
+    model: F2FL, sequences: Sequence[ScaledSequence], device: torch.device = _CPU
+) -> float | None:
     """Returns the masked MSE over all steps of ``sequences`` (eval mode, no noise), or None."""
     if not sequences:
         return None
@@ -550,9 +588,10 @@ def _mean_loss(model: F2FL, sequences: Sequence[ScaledSequence]) -> float | None
     with torch.no_grad():
         for idx in make_batches(lengths, _VAL_BATCH, None):
             batch = collate([sequences[i] for i in idx])
-            pred, _ = model(batch.inputs)
+            pred, _ = model(batch.inputs.to(device))
             steps = batch.num_steps
-            total += float(masked_mse(pred, batch.targets, batch.mask)) * steps
+            loss = masked_mse(pred, batch.targets.to(device), batch.mask.to(device))
+            total += float(loss) * steps
             count += steps
     return total / count
 
@@ -563,8 +602,11 @@ def _train_epoch(
     sequences: Sequence[ScaledSequence],
     config: TrainConfig,
     epoch: int,
+    device: torch.device = _CPU,
 ) -> float:
-    """Runs one epoch of Adam over shuffled batches; returns the step-weighted mean loss."""
+    """Runs one epoch of Adam over shuffled batches; returns the step-weighted mean loss.
+
+    Noise is drawn on the CPU (the same streams on every device), then the batch is moved."""
     seed = epoch_seed(config.seed, epoch)
     rng = np.random.default_rng(seed)
     noise_gen = torch.Generator().manual_seed(seed)
@@ -592,8 +634,8 @@ def _train_epoch(
             shift = torch.randn((x.shape[0], 1), generator=noise_gen)
             x = x.clone()
             x[..., INPUT_SIZE - 1] += config.label_noise_std * shift
-        pred, _ = model(x)
-        loss = masked_mse(pred, batch.targets, batch.mask)
+        pred, _ = model(x.to(device))
+        loss = masked_mse(pred, batch.targets.to(device), batch.mask.to(device))
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         if config.grad_clip_norm > 0.0:
@@ -676,18 +718,20 @@ def _describe_demos(index: DatasetIndex, split: Split) -> tuple[dict[str, Any], 
 def _check_resume(run_dir: Path, new: RunInfo) -> RunInfo:
     """Returns the stored RunInfo after checking it agrees with the requested run.
 
-    Method, every config field but ``threads``, and the dataset manifest's SHA-256 must match
-    (the dataset may have moved); the split then follows from them.
+    Method, every config field but ``threads``, ``device`` and ``snapshot_every``, and the
+    dataset manifest's SHA-256 must match (the dataset may have moved); the split then follows.
     """
     old = read_run_info(run_dir)
     diffs: list[str] = []
     if old.method != new.method:
         diffs.append(f"method: run has {old.method!r}, now {new.method!r}")
-    # threads change how fast, not what is computed (up to float rounding): allowed to differ
+    # threads and device change where and how fast, not what is computed (up to float
+    # rounding), and snapshot_every only what is kept: allowed to differ
+    free = tuple(f"config.{name}:" for name in _RESUME_FREE)
     diffs += [
         d
         for d in _differences(old.config.to_dict(), new.config.to_dict(), "config")
-        if not d.startswith("config.threads:")
+        if not d.startswith(free)
     ]
     if old.dataset_sha256 != new.dataset_sha256:
         diffs.append(
@@ -703,6 +747,53 @@ def _check_resume(run_dir: Path, new: RunInfo) -> RunInfo:
             + ". Pass the same --method/--preset/options and dataset, or train into a new --out."
         )
     return old
+
+
+def resolve_device(name: str) -> torch.device:
+    """Returns the torch device for "cpu", "cuda" or "auto"; TrainingError if CUDA is absent."""
+    if name not in DEVICES:
+        raise TrainingError(f"device must be one of {', '.join(DEVICES)}, got {name!r}")
+    has_cuda = torch.cuda.is_available()
+    if name == "cuda" and not has_cuda:
+        raise TrainingError(
+            f"device 'cuda' was asked for but no CUDA GPU is available (torch {torch.__version__}, "
+            f"CUDA build {torch.version.cuda or 'none'}); use --device cpu or --device auto"
+        )
+    return torch.device("cuda" if name == "cuda" or (name == "auto" and has_cuda) else "cpu")
+
+
+def snapshot_dirs(run_dir: str | Path) -> list[Path]:
+    """Returns RUN/snapshots/epoch_NNN directories holding a checkpoint, by epoch."""
+    root = Path(run_dir) / SNAPSHOTS_DIR
+    if not root.is_dir():
+        return []
+    found = [
+        d
+        for d in root.iterdir()
+        if d.is_dir() and d.name.startswith("epoch_") and (d / "checkpoint.json").is_file()
+    ]
+    return sorted(found, key=lambda d: int(d.name.removeprefix("epoch_")))
+
+
+def _save_snapshot(
+    run_path: Path, epoch: int, model: F2FL, scaler: ChannelScaler, extra: Mapping[str, Any]
+) -> Path:
+    """Writes RUN/snapshots/epoch_NNN whole: into a temporary directory, then renamed."""
+    root = run_path / SNAPSHOTS_DIR
+    root.mkdir(parents=True, exist_ok=True)
+    final = root / f"epoch_{epoch:03d}"
+    tmp = root / f".tmp-epoch_{epoch:03d}-{os.getpid()}"
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    save_checkpoint(tmp, model, scaler, {**extra, "kind": "snapshot"})
+    if final.exists():  # a resume redoing this epoch: same weights, replace them
+        old = root / f".old-epoch_{epoch:03d}-{os.getpid()}"
+        os.replace(final, old)
+        os.replace(tmp, final)
+        shutil.rmtree(old, ignore_errors=True)
+    else:
+        os.replace(tmp, final)
+    return final
 
 
 def train(
@@ -768,10 +859,11 @@ def train(
             "another --out"
         )
 
+    device = resolve_device(config.device)
     with _torch_threads(config.threads):
         # ------------------------------------------------------------- state: fresh or resumed
         torch.manual_seed(config.seed)
-        model = F2FL(config.model)
+        model = F2FL(config.model).to(device)
         optimizer = torch.optim.Adam(model.parameters(), lr=config.learning_rate)
         history: list[dict[str, Any]] = []
         best_epoch, best_loss, stop_reason = 0, math.inf, ""
@@ -835,6 +927,7 @@ def train(
             "split": split.to_dict(),
             "monitor": monitor,
             "train_config": config.to_dict(),
+            "train_device": device.type,
         }
 
         # ------------------------------------------------------------- loop
@@ -853,8 +946,8 @@ def train(
         try:
             epoch = start_epoch
             while epoch < config.max_epochs:
-                train_loss = _train_epoch(model, optimizer, train_seqs, config, epoch)
-                val_loss = _mean_loss(model, val_seqs)
+                train_loss = _train_epoch(model, optimizer, train_seqs, config, epoch, device)
+                val_loss = _mean_loss(model, val_seqs, device)
                 epoch += 1
                 row = {
                     "epoch": epoch,
@@ -880,6 +973,9 @@ def train(
                 }
                 if improved:
                     save_checkpoint(run_path / BEST_DIR, model, scaler, {**extra, "kind": "best"})
+                every = config.snapshot_every
+                if every and (epoch % every == 0 or stop_reason):
+                    _save_snapshot(run_path, epoch, model, scaler, extra)
                 _save_last(
                     run_path / LAST_DIR,
                     model,
