@@ -133,14 +133,18 @@ def _cmd_plot_demos(args: argparse.Namespace) -> int:
 
 
 def resolve_checkpoint(run: str) -> Path:
-    """A training run directory (its best checkpoint) or a checkpoint directory itself."""
+    """A training run directory (its best checkpoint) or a checkpoint directory itself
+    (RUN/best, RUN/selected from `vfil select`, RUN/snapshots/epoch_NNN, RUN/last)."""
     path = Path(run)
     for candidate in (path / "best" / "checkpoint.json", path / "checkpoint.json"):
         if candidate.is_file():
             return candidate.parent
     if path.is_file() and path.name == "checkpoint.json":
         return path.parent
-    raise FileNotFoundError(f"{run}: no checkpoint here (expected RUN/best/checkpoint.json)")
+    raise FileNotFoundError(
+        f"{run}: no checkpoint here (expected RUN/best/checkpoint.json or "
+        "RUN/selected/checkpoint.json)"
+    )
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
@@ -219,6 +223,54 @@ def _cmd_eraser_contact(args: argparse.Namespace) -> int:
         print(json.dumps(r))
     print(f"figure: {png}")
     return 0
+
+
+def _cmd_select(args: argparse.Namespace) -> int:
+    from vfil.eval.selection import SelectionConfig, select_checkpoint
+    from vfil.teleop.collect import parse_list
+
+    run = Path(args.run)
+    if not (run / "run.json").is_file():
+        raise FileNotFoundError(f"{run}: not a training run (no run.json)")
+    config = SelectionConfig(
+        labels_hz=parse_list(args.labels, "labels") if args.labels else None,
+        heights_m=parse_list(args.heights_cm, "heights-cm", scale=0.01)
+        if args.heights_cm
+        else None,
+        trials=args.trials,
+        probe_seed=args.probe_seed,
+        duration_s=args.duration,
+        evaluation_seed=args.eval_seed,
+    )
+    result = select_checkpoint(
+        run, args.data, config, workers=args.workers, show_progress=not args.quiet
+    )
+    print("| rank | candidate | epoch | on tempo | successes | tempo error | val loss |")
+    print("|---|---|---|---|---|---|---|")
+    for row in result.ranking:
+        sc = row["score"]
+        err = "–" if sc["neg_mean_tempo_error"] is None else f"{-sc['neg_mean_tempo_error']:.3f}"
+        val = "–" if row["val_loss"] is None else f"{row['val_loss']:.4g}"
+        name = row["name"] + "".join(f" (= {a})" for a in row["also"])
+        print(
+            f"| {row['rank']} | {name} | {row['epoch']} | {sc['on_tempo']}/{row['trials']} | "
+            f"{sc['successes']}/{row['trials']} | {err} | {val} |"
+        )
+    print(
+        f"selected {result.winner.name} (epoch {result.winner.epoch}) -> {result.selected}; "
+        f"{result.report} in {result.wall_s:.1f} s"
+    )
+    return 0
+
+
+def _trials_per_cell(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{text!r}: give at least 1")
+    return value
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
@@ -320,8 +372,12 @@ def build_parser() -> argparse.ArgumentParser:
         "(achieved against commanded frequency) and traces/ (to recompute every figure). "
         "Methods without a source (--vfil, --cfil, --data) are skipped.",
     )
-    ev.add_argument("--vfil", default=None, help="VFIL training run (RUN or RUN/best)")
-    ev.add_argument("--cfil", default=None, help="CFIL training run (RUN or RUN/best)")
+    ev.add_argument(
+        "--vfil", default=None, help="VFIL training run (RUN, RUN/best or RUN/selected)"
+    )
+    ev.add_argument(
+        "--cfil", default=None, help="CFIL training run (RUN, RUN/best or RUN/selected)"
+    )
     ev.add_argument("--data", default=None, help="demonstration dataset, for the playback method")
     ev.add_argument("--out", required=True, help="output directory")
     ev.add_argument(
@@ -371,6 +427,52 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_train_parser(sub)
     add_validate_parser(sub)
+
+    from vfil.eval.selection import DEFAULT_PROBE_SEED
+
+    sel = sub.add_parser(
+        "select",
+        help="closed-loop model selection: probe every snapshot of a run, keep the best as "
+        "RUN/selected",
+        description="Runs a short seeded closed-loop probe of every snapshot of RUN "
+        "(RUN/snapshots/epoch_NNN, written with --snapshot-every) and of RUN/best, at the run's "
+        "training labels and heights only (never the evaluation's unseen labels) with trial seeds "
+        "disjoint from the evaluation's. Ranks by (on-tempo successes, successes, -mean "
+        "|achieved/label - 1|), writes RUN/selection.json (scores, per-cell counts, seeds, the "
+        "open-loop validation loss as a diagnostic) and the winner to RUN/selected, which "
+        "`vfil evaluate --vfil RUN/selected` then runs.",
+    )
+    sel.add_argument("run", metavar="RUN", help="training run directory written by `vfil train`")
+    sel.add_argument("--data", required=True, help="the dataset the run was trained on")
+    sel.add_argument(
+        "--labels",
+        default=None,
+        help="comma-separated probe labels in Hz, each a training label (default: all of them)",
+    )
+    sel.add_argument(
+        "--heights-cm", default=None, help="probe board heights in cm (default: all demonstrated)"
+    )
+    sel.add_argument(
+        "--trials", type=_trials_per_cell, default=2, help="trials per cell (default 2)"
+    )
+    sel.add_argument(
+        "--probe-seed",
+        type=int,
+        default=DEFAULT_PROBE_SEED,
+        help=f"base seed of the probe's trials (default {DEFAULT_PROBE_SEED})",
+    )
+    sel.add_argument(
+        "--eval-seed",
+        type=int,
+        default=0,
+        help="base seed of the evaluation whose trial seeds the probe must avoid (default 0)",
+    )
+    sel.add_argument(
+        "--duration", type=_positive_float, default=30.0, help="s per probe trial (default 30)"
+    )
+    sel.add_argument("--workers", type=_workers, default=None, help="processes (default: cores)")
+    sel.add_argument("--quiet", action="store_true", help="no progress bar")
+    sel.set_defaults(func=_cmd_select)
 
     rep = sub.add_parser(
         "reproduce",
