@@ -284,6 +284,8 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
             trials=args.trials,
             workers=args.workers,
             show_progress=not args.quiet,
+            train_seeds=args.train_seeds,
+            select=args.select,
         )
     )
     print(report.read_text())
@@ -493,6 +495,20 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--seed", type=int, default=0, help="base seed of everything (default 0)")
     rep.add_argument("--trials", type=int, default=5, help="trials per cell (default 5)")
     rep.add_argument("--workers", type=_workers, default=None, help="processes (default: cores)")
+    rep.add_argument(
+        "--train-seeds",
+        type=int,
+        default=1,
+        help="training seeds per method, SEED … SEED+K-1, each evaluated on the same trial seeds; "
+        "K > 1 pools them in eval/table.md with Wilson and seeds x trials bootstrap intervals "
+        "(default 1: today's layout)",
+    )
+    rep.add_argument(
+        "--select",
+        action="store_true",
+        help="choose each run's checkpoint by `vfil select` (closed-loop probe at the training "
+        "labels) and evaluate RUN/selected instead of RUN/best",
+    )
     rep.add_argument("--quiet", action="store_true", help="no progress bars")
     rep.set_defaults(func=_cmd_reproduce)
     return parser

@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 from collections import Counter
-from collections.abc import Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 
 import matplotlib.pyplot as plt
 import numpy as np
 
-from vfil.eval.statistics import wilson_interval
+from vfil.eval.statistics import BOOTSTRAP_RESAMPLES, bootstrap_interval, wilson_interval
 from vfil.eval.trial import FAILURE_REASONS, TrialResult
 from vfil.plotting import save_figure_atomically
 
@@ -198,4 +198,80 @@ def frequency_summary(results: Sequence[TrialResult], method: str) -> str:
             )
         else:
             lines.append(f"| {f:g} | 0 | – | – | – | – |")
+    return "\n".join(lines) + "\n"
+
+
+def _pooled_cell(groups: Sequence[Sequence[int]], resamples: int, seed: int) -> str:
+    """``k/n (p %, W lo–hi, B lo–hi)``: pooled counts, Wilson and seeds × trials bootstrap, %."""
+    k = sum(sum(g) for g in groups)
+    n = sum(len(g) for g in groups)
+    if not n:
+        return "–"
+    wlo, whi = wilson_interval(k, n)
+    blo, bhi = bootstrap_interval([g for g in groups if g], resamples=resamples, seed=seed)
+    return (
+        f"{k}/{n} ({100 * k / n:.0f} %, W {100 * wlo:.0f}–{100 * whi:.0f}, "
+        f"B {100 * blo:.0f}–{100 * bhi:.0f})"
+    )
+
+
+def pooled_success_table(
+    by_seed: Mapping[int, Sequence[TrialResult]],
+    method: str,
+    on_tempo: bool = False,
+    *,
+    resamples: int = BOOTSTRAP_RESAMPLES,
+    seed: int = 0,
+) -> str:
+    """Table I's layout pooled over training seeds, each cell with both 95 % intervals.
+
+    ``by_seed`` maps a training seed to its trial results (the same trial seeds for every
+    training seed). W: Wilson over the pooled trials; B: the percentile bootstrap over seeds ×
+    trials (:func:`~vfil.eval.statistics.bootstrap_interval`, ``resamples``, ``seed``)."""
+    runs = {s: [r for r in rows if r.method == method] for s, rows in by_seed.items()}
+    runs = {s: rows for s, rows in runs.items() if rows}
+    every = [r for rows in runs.values() for r in rows]
+    labels = sorted({r.f_label for r in every})
+    heights = sorted({r.height_cm for r in every}, reverse=True)
+
+    def cell(keep: Callable[[TrialResult], bool]) -> str:
+        groups = [
+            [int(r.on_tempo if on_tempo else r.success) for r in rows if keep(r)]
+            for rows in runs.values()
+        ]
+        return _pooled_cell(groups, resamples, seed)
+
+    title = METHOD_TITLES.get(method, method) + (", on tempo" if on_tempo else "")
+    lines = [
+        f"**{title}** (successes/trials pooled over training seeds {', '.join(map(str, runs))}, "
+        "rate, 95 % intervals in %: W Wilson over pooled trials, B bootstrap over seeds × "
+        "trials)",
+        "",
+        "| Height (cm) | " + " | ".join(f"{f:g} Hz" for f in labels) + " | Total |",
+        "|" + "---|" * (len(labels) + 2),
+    ]
+    for h in heights:
+        cells = [cell(lambda r, h=h, f=f: r.height_cm == h and r.f_label == f) for f in labels]
+        cells.append(cell(lambda r, h=h: r.height_cm == h))
+        lines.append(f"| {h:g} | " + " | ".join(cells) + " |")
+    cells = [cell(lambda r, f=f: r.f_label == f) for f in labels]
+    cells.append(cell(lambda r: True))
+    lines.append("| Total | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def seed_totals_table(by_seed: Mapping[int, Sequence[TrialResult]], methods: Sequence[str]) -> str:
+    """Per training seed and method: successes and on-tempo successes over all trials."""
+    seeds = list(by_seed)
+    lines = [
+        "| method | " + " | ".join(f"seed {s}" for s in seeds) + " |",
+        "|" + "---|" * (len(seeds) + 1),
+    ]
+    for method in methods:
+        cells = []
+        for s in seeds:
+            rows = [r for r in by_seed[s] if r.method == method]
+            ok, tempo = sum(r.success for r in rows), sum(r.on_tempo for r in rows)
+            cells.append(f"{ok}/{len(rows)} (on tempo {tempo})" if rows else "–")
+        lines.append(f"| {method} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"

@@ -4,6 +4,15 @@ Presets: ``quick`` (the default) and ``paper`` run the full protocol — 18 demo
 trials per learned method and 40 playback trials — with the small or the published model;
 ``smoke`` runs the same pipeline on a toy scale (3 short demonstrations, a tiny model, 2 short
 trials per method) so that tests can check every file it writes.
+
+``train_seeds`` K > 1 trains K seeds per method (base seed + i) into ``runs/<method>/seed_<s>/``,
+evaluates each into ``eval/seed_<s>/`` with the same trial seeds (playback, which does not
+depend on training, with the first only), and writes ``eval/table.md`` pooled over the seeds —
+per-seed totals, and per cell the pooled rate with a 95 % Wilson interval over the pooled trials
+and a seeded bootstrap over seeds × trials — plus ``eval/statistics.json``. K = 1 writes today's
+layout (``runs/<method>/``, ``eval/``). ``select`` runs the closed-loop probe of
+:mod:`vfil.eval.selection` on every trained run and evaluates ``RUN/selected`` instead of
+``RUN/best``; its wall time is a row of the report's wall-time table.
 """
 
 from __future__ import annotations
@@ -16,11 +25,20 @@ import time
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-from vfil.atomic import write_text_atomically
+from vfil.atomic import write_json_atomically, write_text_atomically
 from vfil.eval.protocol import EvaluationPlan, Sources
-from vfil.eval.report import METHOD_TITLES
+from vfil.eval.report import (
+    METHOD_TITLES,
+    frequency_plot,
+    frequency_summary,
+    pooled_success_table,
+    reasons_table,
+    seed_totals_table,
+)
 from vfil.eval.run import run_evaluation
-from vfil.eval.trial import TrialConfig
+from vfil.eval.selection import SelectionConfig, SelectionResult, select_checkpoint
+from vfil.eval.statistics import BOOTSTRAP_RESAMPLES, bootstrap_interval, wilson_interval
+from vfil.eval.trial import TrialConfig, TrialResult
 from vfil.teleop.collect import CollectionPlan, collect_to_directory
 from vfil.teleop.demonstration import CollectionConfig
 
@@ -35,12 +53,26 @@ class ReproduceConfig:
     trials: int = 5
     workers: int | None = None
     show_progress: bool = True
+    train_seeds: int = 1
+    """Training seeds per method (seed, seed + 1, …), each evaluated with the same trial seeds."""
+    select: bool = False
+    """Pick each run's checkpoint by the closed-loop probe (`vfil select`) instead of best."""
+    bootstrap_resamples: int = BOOTSTRAP_RESAMPLES
+    """Resamples of the seeds × trials bootstrap (train_seeds > 1)."""
+    bootstrap_seed: int = 0
+    """Seed of the bootstrap's resampling."""
 
     def __post_init__(self) -> None:
         if self.preset not in ("quick", "paper", "smoke"):
             raise ValueError(f"preset {self.preset!r}: expected quick, paper or smoke")
         if self.trials < 1:
             raise ValueError(f"trials={self.trials}: must be >= 1")
+        if isinstance(self.train_seeds, bool) or not isinstance(self.train_seeds, int):
+            raise ValueError(f"train_seeds={self.train_seeds!r}: must be an integer >= 1")
+        if self.train_seeds < 1:
+            raise ValueError(f"train_seeds={self.train_seeds}: must be >= 1 (training seeds)")
+        if self.bootstrap_resamples < 1:
+            raise ValueError(f"bootstrap_resamples={self.bootstrap_resamples}: must be >= 1")
 
 
 def _stage_plans(
@@ -61,6 +93,19 @@ def _stage_plans(
         EvaluationPlan(trials=config.trials, seed=config.seed),
         TrialConfig(),
     )
+
+
+def _selection_config(config: ReproduceConfig, plan: EvaluationPlan) -> SelectionConfig:
+    """The probe of each run: the default, or for smoke one short trial at 0.6 Hz, 10 cm."""
+    if config.preset == "smoke":
+        return SelectionConfig(
+            labels_hz=(0.6,),
+            heights_m=(0.10,),
+            trials=1,
+            duration_s=14.0,
+            evaluation_seed=plan.seed,
+        )
+    return SelectionConfig(evaluation_seed=plan.seed)
 
 
 def _versions() -> dict[str, str]:
@@ -106,32 +151,146 @@ def reproduce(config: ReproduceConfig) -> Path:
     walls["collect"] = time.perf_counter() - t0
     runs = {}
     validations = {}
-    for method in ("vfil", "cfil"):
+    selections: dict[str, SelectionResult] = {}
+    multi = config.train_seeds > 1
+    seeds = [config.seed + i for i in range(config.train_seeds)]
+    by_seed: dict[int, list[TrialResult]] = {}
+    for seed in seeds:
+        chosen = {}
+        for method in ("vfil", "cfil"):
+            t = time.perf_counter()
+            key = f"{method} seed {seed}" if multi else method
+            run_dir = out / "runs" / method / f"seed_{seed}" if multi else out / "runs" / method
+            overrides = {"val_demos": 1} if config.preset == "smoke" else {}  # 3 demos only
+            train_config = TrainConfig.from_preset(config.preset, seed=seed, **overrides)
+            result = train(demos, run_dir, method, train_config, progress=config.show_progress)
+            walls[f"train {key}"] = time.perf_counter() - t
+            runs[key] = result
+            validations[key] = validate_run(run_dir, demos)
+            chosen[method] = result.best_checkpoint
+            if config.select:
+                t = time.perf_counter()
+                selections[key] = select_checkpoint(
+                    run_dir,
+                    demos,
+                    _selection_config(config, evaluation_plan),
+                    trial_config=trial_config,
+                    workers=config.workers,
+                    show_progress=config.show_progress,
+                )
+                chosen[method] = selections[key].selected
+                walls[f"select {key}"] = time.perf_counter() - t
         t = time.perf_counter()
-        run_dir = out / "runs" / method
-        overrides = {"val_demos": 1} if config.preset == "smoke" else {}  # 3 demos only
-        train_config = TrainConfig.from_preset(config.preset, seed=config.seed, **overrides)
-        result = train(demos, run_dir, method, train_config, progress=config.show_progress)
-        walls[f"train {method}"] = time.perf_counter() - t
-        runs[method] = result
-        validations[method] = validate_run(run_dir, demos)
-    t = time.perf_counter()
-    sources = Sources(
-        vfil_checkpoint=runs["vfil"].best_checkpoint,
-        cfil_checkpoint=runs["cfil"].best_checkpoint,
-        dataset=demos,
-    )
-    run_evaluation(
-        out / "eval",
-        evaluation_plan,
-        sources,
-        trial_config,
-        workers=config.workers,
-        show_progress=config.show_progress,
-    )
-    walls["evaluate"] = time.perf_counter() - t
+        sources = Sources(
+            vfil_checkpoint=chosen["vfil"], cfil_checkpoint=chosen["cfil"], dataset=demos
+        )
+        plan = evaluation_plan
+        if multi and seed != seeds[0]:  # playback does not depend on the training seed
+            plan = replace(plan, methods=tuple(m for m in plan.methods if m != "playback"))
+        results, _ = run_evaluation(
+            out / "eval" / f"seed_{seed}" if multi else out / "eval",
+            plan,
+            sources,
+            trial_config,
+            workers=config.workers,
+            show_progress=config.show_progress,
+        )
+        by_seed[seed] = results
+        walls[f"evaluate seed {seed}" if multi else "evaluate"] = time.perf_counter() - t
+    if multi:
+        write_pooled(out / "eval", by_seed, config)
     walls["total"] = time.perf_counter() - t0
-    return write_report(out, config, evaluation_plan, walls, runs, validations, trial_config)
+    return write_report(
+        out, config, evaluation_plan, walls, runs, validations, trial_config, selections
+    )
+
+
+def write_pooled(out: Path, by_seed: dict[int, list[TrialResult]], config: ReproduceConfig) -> Path:
+    """eval/table.md, eval/statistics.json and eval/frequencies_*.png pooled over the seeds."""
+    boot = {"resamples": config.bootstrap_resamples, "seed": config.bootstrap_seed}
+    methods = [
+        m
+        for m in ("vfil", "cfil", "playback")
+        if any(r.method == m for rs in by_seed.values() for r in rs)
+    ]
+    pooled = [r for rows in by_seed.values() for r in rows]
+    parts = [
+        f"# Success rates pooled over {len(by_seed)} training seeds "
+        f"({', '.join(map(str, by_seed))})",
+        "",
+        "Every training seed is evaluated on the same trial seeds; per-seed tables in "
+        "`eval/seed_<s>/table.md`. Playback does not depend on training: it ran once, with the "
+        f"first seed. Bootstrap: {boot['resamples']} resamples, seed {boot['seed']}.",
+        "",
+        "**Totals per training seed**",
+        "",
+        seed_totals_table(by_seed, methods),
+    ]
+    stats: dict[str, object] = {
+        "train_seeds": list(by_seed),
+        "bootstrap": {**boot, "level": 0.95, "over": "training seeds x trials"},
+        "wilson": "over pooled trials",
+        "methods": {},
+    }
+    for method in methods:
+        for on_tempo in (False, True):
+            parts += [pooled_success_table(by_seed, method, on_tempo, **boot), ""]
+        parts += [
+            "Achieved wiping frequency, successful trials of all seeds:",
+            "",
+            frequency_summary(pooled, method),
+            "",
+            reasons_table(pooled, method),
+        ]
+        frequency_plot(pooled, method, out / f"frequencies_{method}.png")
+        stats["methods"][method] = _method_statistics(by_seed, method, boot)
+    write_json_atomically(out / "statistics.json", stats)
+    return write_text_atomically(out / "table.md", "\n".join(parts))
+
+
+def _method_statistics(
+    by_seed: dict[int, list[TrialResult]], method: str, boot: dict[str, int]
+) -> dict[str, object]:
+    """Per seed totals and, per cell and in all, pooled counts with both intervals."""
+    runs = {s: [r for r in rows if r.method == method] for s, rows in by_seed.items()}
+    runs = {s: rows for s, rows in runs.items() if rows}
+    cells = sorted(
+        {(r.height_cm, r.f_label) for rows in runs.values() for r in rows},
+        key=lambda c: (-c[0], c[1]),
+    )
+
+    def pooled(keep) -> dict[str, object]:
+        out: dict[str, object] = {}
+        for name in ("success", "on_tempo"):
+            groups = [[int(getattr(r, name)) for r in rows if keep(r)] for rows in runs.values()]
+            k, n = sum(map(sum, groups)), sum(map(len, groups))
+            out[name] = {
+                "k": k,
+                "n": n,
+                "wilson_95": list(wilson_interval(k, n)),
+                "bootstrap_95": list(bootstrap_interval([g for g in groups if g], **boot)),
+            }
+        return out
+
+    return {
+        "per_seed": {
+            str(s): {
+                "trials": len(rows),
+                "successes": sum(r.success for r in rows),
+                "on_tempo": sum(r.on_tempo for r in rows),
+            }
+            for s, rows in runs.items()
+        },
+        "total": pooled(lambda r: True),
+        "cells": [
+            {
+                "height_cm": h,
+                "f_label_hz": f,
+                **pooled(lambda r, h=h, f=f: (r.height_cm, r.f_label) == (h, f)),
+            }
+            for h, f in cells
+        ],
+    }
 
 
 def _criterion_line(trial: TrialConfig) -> str:
@@ -161,18 +320,29 @@ def write_report(
     runs: dict,
     validations: dict,
     trial_config: TrialConfig | None = None,
+    selections: dict | None = None,
 ) -> Path:
     """DIR/report.md: Table I per method, the frequency plots, settings and timings."""
     table = (out / "eval" / "table.md").read_text()
+    flags = f" --train-seeds {config.train_seeds}" if config.train_seeds > 1 else ""
+    flags += " --select" if config.select else ""
+    seeds_line = ""
+    if config.train_seeds > 1:
+        seeds_line = (
+            f" {config.train_seeds} training seeds per method "
+            f"({config.seed}–{config.seed + config.train_seeds - 1}), the same trial seeds "
+            "for each."
+        )
     lines = [
         "# vfil reproduce — report",
         "",
         f"Command: `vfil reproduce --out {out} --preset {config.preset} --seed {config.seed}"
-        f" --trials {config.trials}`",
+        f" --trials {config.trials}{flags}`",
         "",
         f"Protocol: methods {', '.join(plan.methods)}; heights "
         f"{', '.join(f'{h * 100:g} cm' for h in plan.heights_m)}; labels "
-        f"{', '.join(f'{f:g} Hz' for f in plan.labels_hz)}; {plan.trials} trial(s) per cell.",
+        f"{', '.join(f'{f:g} Hz' for f in plan.labels_hz)}; {plan.trials} trial(s) per cell."
+        + seeds_line,
         "",
         "## Success rates",
         "",
@@ -199,8 +369,30 @@ def write_report(
     lines += [
         "",
         "Loss curves: `runs/vfil/loss.png`, `runs/cfil/loss.png`; open-loop validation "
-        "plots in `runs/<method>/validation/`.",
+        "plots in `runs/<method>/validation/`."
+        if config.train_seeds == 1
+        else "Loss curves: `runs/<method>/seed_<s>/loss.png`; open-loop validation plots in "
+        "`runs/<method>/seed_<s>/validation/`.",
     ]
+    if selections:
+        lines += [
+            "",
+            "## Closed-loop model selection",
+            "",
+            "Each run's checkpoint was chosen by `vfil select` (training labels only, trial "
+            "seeds disjoint from the evaluation's; `RUN/selection.json`) and `RUN/selected` "
+            "was evaluated instead of `RUN/best`.",
+            "",
+            "| run | selected | epoch | best epoch (val loss) | on tempo | successes | probe s |",
+            "|---|---|---|---|---|---|---|",
+        ]
+        for key, sel in selections.items():
+            top = sel.ranking[0]
+            lines.append(
+                f"| {key} | {sel.winner.name} | {sel.winner.epoch} | {runs[key].best_epoch} | "
+                f"{top['score']['on_tempo']}/{top['trials']} | "
+                f"{top['score']['successes']}/{top['trials']} | {sel.wall_s:.0f} |"
+            )
     lines += ["", "## Open-loop validation (held-out demonstrations)", ""]
     for method, report in validations.items():
         lines.append(f"**{method}**")
