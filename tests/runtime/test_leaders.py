@@ -39,7 +39,7 @@ def follower(k: int) -> JointState:
 @pytest.mark.parametrize("f_hz", [0.2, 0.6, 1.4])
 def test_output_of_step_k_is_applied_at_step_k_plus_1_and_held_between(f_hz):
     model = Recording()
-    leader = ModelLeader(model, "vfil", f_hz)
+    leader = ModelLeader(model, "vfil", f_hz, interpolation="hold")
     leader.start(follower(0))
     commands = [leader.command(k, follower(k)) for k in range(3000)]
     steps = leader.model_step_control_steps
@@ -61,7 +61,7 @@ def test_output_of_step_k_is_applied_at_step_k_plus_1_and_held_between(f_hz):
 @pytest.mark.parametrize("f_hz", [0.2, 1.0, 1.4])
 def test_velocity_scaling_both_ways(f_hz):
     model = Recording()
-    leader = ModelLeader(model, "vfil", f_hz)
+    leader = ModelLeader(model, "vfil", f_hz, interpolation="hold")
     leader.start(follower(0))
     commands = [leader.command(k, follower(k)) for k in range(2000)]
     steps = leader.model_step_control_steps

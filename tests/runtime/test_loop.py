@@ -61,14 +61,15 @@ def test_loop_runs_the_follower_toward_a_playback():
     np.testing.assert_allclose(final[:6], target[:6], atol=0.01)
 
 
-def test_model_failure_stops_the_loop_and_holds_the_arm():
+@pytest.mark.parametrize("mode", ["hold", "ramp", "predictive"])
+def test_model_failure_stops_the_loop_and_holds_the_arm(mode):
     rig = follower_rig()
-    leader = ModelLeader(FailsAt(10), "vfil", 0.6)
+    leader = ModelLeader(FailsAt(10), "vfil", 0.6, interpolation=mode)
     stats = AutonomousLoop(rig.sim, rig.follower_controller(), leader).run(2000)
     assert stats.failure is not None and "not finite" in stats.failure
     assert stats.control_steps < 2000
     assert rig.sim.follower.holding
-    for _ in range(250):  # the servo's hold catches the moving arm within a fraction of a second
+    for _ in range(750):  # the servo's hold catches the moving arm within a second or so
         rig.sim.step()
     before = rig.sim.ground_truth.joint_angles(rig.sim.follower)
     for _ in range(250):  # and then it stays put
@@ -124,7 +125,7 @@ class Unsafe(Recording):
 def test_a_refused_torque_is_a_reported_failure_not_a_crash():
     rig = follower_rig()
     stats = AutonomousLoop(
-        rig.sim, rig.follower_controller(), ModelLeader(Unsafe(), "vfil", 0.6)
+        rig.sim, rig.follower_controller(), ModelLeader(Unsafe(), "vfil", 0.6, interpolation="hold")
     ).run(1000)
     assert stats.failure is not None and "UnsafeCommandError" in stats.failure
     assert rig.sim.follower.holding

@@ -4,8 +4,11 @@ The follower's 4-channel controller is the same code as in teleoperation; only w
 state comes from changes. :class:`ModelLeader` is Algorithm 2's time-wise denormalization: the
 model steps on the scheduler's clock, gets the follower's response with ω × f0/f and the label
 f, and its predicted leader state becomes the command at the *next* model step with ω × f/f0;
-between model steps the command is held. :class:`PlaybackLeader` replays a recorded leader
-trajectory with its time axis scaled by f/f0 — what a lab would try first for variable speed.
+between model steps the command is held (the paper's ``hold``), ramped or ramped predictively,
+with an optional lead (:mod:`vfil.runtime.interpolation`). It also scores the model's own
+prediction of the follower (outputs 0–20) against the follower measured at the next model step.
+:class:`PlaybackLeader` replays a recorded leader trajectory with its time axis scaled by f/f0 —
+what a lab would try first for variable speed.
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ from typing import Literal, Protocol
 import numpy as np
 
 from vfil.control.joint import JointState
+from vfil.runtime.interpolation import DEFAULT_INTERPOLATION, INTERPOLATIONS
 from vfil.runtime.scheduler import (
     BASE_FREQUENCY_HZ,
     CONTROL_PERIOD_S,
@@ -73,12 +77,20 @@ class ModelLeader:
     model_rate_hz: float = MODEL_RATE_HZ
     control_period_s: float = CONTROL_PERIOD_S
     threaded: bool = False
+    interpolation: str = DEFAULT_INTERPOLATION
+    lead_s: float = 0.0
     model_step_control_steps: list[int] = field(default_factory=list, init=False)
     late_model_steps: int = field(default=0, init=False)
 
     def __post_init__(self) -> None:
         if self.method not in ("vfil", "cfil"):
             raise ValueError(f"method={self.method!r}: expected 'vfil' or 'cfil'")
+        if self.interpolation not in INTERPOLATIONS:
+            raise ValueError(
+                f"interpolation={self.interpolation!r}: expected one of {', '.join(INTERPOLATIONS)}"
+            )
+        if not (math.isfinite(self.lead_s) and self.lead_s >= 0):
+            raise ValueError(f"lead_s={self.lead_s!r}: the lead must be a finite time >= 0 s")
         if not (self.frequency_hz > 0 and math.isfinite(self.frequency_hz)):
             raise ValueError(
                 f"frequency_hz={self.frequency_hz!r}: the commanded frequency must be > 0"
@@ -102,6 +114,23 @@ class ModelLeader:
         self._executor: ThreadPoolExecutor | None = None
         self._pending: np.ndarray | Future | None = None
         self._current: JointState | None = None
+        self._last_output: np.ndarray | None = None
+        # Interpolated command: out = start + delta * (k - begin) / steps over one segment, with
+        # out = [θ | ω | τ] (21,); the returned JointState views it (valid until the next call).
+        n = 3 * N_JOINTS
+        self._start = np.zeros(n)
+        self._delta = np.zeros(n)
+        self._out = np.zeros(n)
+        self._command = JointState(self._out[0:7], self._out[7:14], self._out[14:21])
+        self._target = np.zeros(n)  # the segment's end: P (ramp) or E (predictive), ω slot 0
+        self._prediction = np.zeros(n)  # P_{j-1} (predictive), ω slot 0
+        self._begin = 0
+        self._inv_steps = 1.0
+        self._segment_steps = 1
+        self._collect_at = -1
+        self._predictions = 0
+        self._error_sq = np.zeros(3)
+        self._errors = 0
 
     @property
     def model_period_s(self) -> float:
@@ -116,6 +145,19 @@ class ModelLeader:
         self.late_model_steps = 0
         self._pending = None
         self._current = _hold(follower)
+        self._last_output = None
+        start = np.concatenate([self._current.theta, self._current.omega, self._current.tau])
+        self._start[:] = start
+        self._delta[:] = 0.0
+        self._target[:] = start
+        self._prediction[:] = start
+        self._begin = 0
+        self._inv_steps = 1.0
+        self._segment_steps = 1
+        self._collect_at = -1
+        self._predictions = 0
+        self._error_sq[:] = 0.0
+        self._errors = 0
         if self.threaded and self._executor is None:
             self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="vfil-model")
 
@@ -128,13 +170,18 @@ class ModelLeader:
         x[21] = self.frequency_hz
         return x.copy()
 
-    def decode(self, y: np.ndarray) -> JointState:
-        """Command from the model output: the predicted leader θ, ω × f/f0, τ."""
+    def decode_checked(self, y: np.ndarray) -> np.ndarray:
+        """The model output as a float (42,) array, refused if misshapen or not finite."""
         y = np.asarray(y, dtype=float)
         if y.shape != (6 * N_JOINTS,):
             raise PolicyError(f"model output has shape {y.shape}, expected (42,)")
         if not np.isfinite(y).all():
             raise PolicyError(f"model output is not finite: {y.tolist()}")
+        return y
+
+    def decode(self, y: np.ndarray) -> JointState:
+        """Command from the model output: the predicted leader θ, ω × f/f0, τ."""
+        y = self.decode_checked(y)
         return JointState(y[21:28].copy(), y[28:35] * self.velocity_from_model, y[35:42].copy())
 
     def _step_policy(self, x: np.ndarray) -> np.ndarray:
@@ -153,25 +200,146 @@ class ModelLeader:
         pending = self._pending
         if isinstance(pending, Future):
             if not pending.done():
-                self.late_model_steps += 1  # the model overran its whole period: wait for it
-            return pending.result()
+                self.late_model_steps += 1  # the model overran its budget: wait for it
+            pending = pending.result()
+        self._pending = None
+        if pending is not None:
+            self._last_output = pending
         return pending
 
+    def _send(self, control_step: int, follower: JointState) -> None:
+        x = self.encode(follower)
+        self._score_follower_prediction(x)
+        self.model_step_control_steps.append(control_step)
+        if self._executor is not None:
+            self._pending = self._executor.submit(self._step_policy, x)
+        else:
+            self._pending = self._step_policy(x)
+
+    def _score_follower_prediction(self, x: np.ndarray) -> None:
+        """Adds the last output's predicted follower state (0–20) against this input's (21)."""
+        y = self._last_output
+        if y is None:
+            return
+        d = x[0:21] - y[0:21]
+        self._error_sq += np.square(d).reshape(3, N_JOINTS).sum(axis=1)
+        self._errors += 1
+
+    def follower_prediction_rms(self) -> dict[str, float | int]:
+        """RMS error of the model's follower prediction at the next model step, per group.
+
+        θ in rad, ω in rad/s of real time (the model's normalized ω × f/f0), τ in N·m, over
+        every joint and every model step that had a prediction (``n``).
+        """
+        n = self._errors * N_JOINTS
+        if n == 0:
+            return {"theta_rad": math.nan, "omega_rad_s": math.nan, "tau_nm": math.nan, "n": 0}
+        rms = np.sqrt(self._error_sq / n)
+        return {
+            "theta_rad": float(rms[0]),
+            "omega_rad_s": float(rms[1] * self.velocity_from_model),
+            "tau_nm": float(rms[2]),
+            "n": self._errors,
+        }
+
+    def diagnostics(self) -> dict[str, object]:
+        """What the runtime did in this trial: delivery settings and the model's follower error."""
+        return {
+            "interpolation": self.interpolation,
+            "lead_s": self.lead_s,
+            "model_period_s": self.model_period_s,
+            "late_model_steps": self.late_model_steps,
+            "follower_prediction_rms": self.follower_prediction_rms(),
+        }
+
+    def _predicted(self, y: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """The predicted leader θ and τ of output ``y`` into ``out`` (21,), its ω slot 0."""
+        y = self.decode_checked(y)
+        out[0:7] = y[21:28]
+        out[7:14] = 0.0
+        out[14:21] = y[35:42]
+        return out
+
+    def _begin_segment(self, control_step: int, steps: int, end: np.ndarray) -> None:
+        """Ramp from the present target to ``end`` over ``steps`` control steps from now."""
+        start, delta = self._start, self._delta
+        start[:] = self._target
+        np.subtract(end, start, out=delta)
+        delta[7:14] = 0.0
+        start[7:14] = delta[0:7]
+        start[7:14] *= 1.0 / (steps * self.control_period_s)  # ω = Δθ / segment (rad/s)
+        if self.lead_s:
+            start[0:7] += self.lead_s * start[7:14]
+        self._target[:] = end
+        self._begin = control_step
+        self._segment_steps = steps
+        self._inv_steps = 1.0 / steps
+
     def command(self, control_step: int, follower: JointState) -> JointState:
-        """At a model step: apply the previous output, send the present response. Else hold."""
+        """The follower's reference at this control step (see :mod:`vfil.runtime.interpolation`).
+
+        ``hold`` returns a state that stays valid; ``ramp`` and ``predictive`` return views of
+        one buffer, valid until the next call (copy what you keep).
+        """
         event = self.scheduler.tick_event()
-        if event is not None:
-            previous = self._collect()
-            if previous is not None:
-                self._current = self.decode(previous)
-            x = self.encode(follower)
-            self.model_step_control_steps.append(control_step)
-            if self._executor is not None:
-                self._pending = self._executor.submit(self._step_policy, x)
-            else:
-                self._pending = self._step_policy(x)
-        assert self._current is not None, "start() must be called before command()"
-        return self._current
+        if self.interpolation == "hold":
+            if event is not None:
+                previous = self._collect()
+                if previous is not None:
+                    self._current = self.decode(previous)
+                    if self.lead_s:
+                        np.add(
+                            self._current.theta,
+                            self.lead_s * self._current.omega,
+                            out=self._current.theta,
+                        )
+                self._send(control_step, follower)
+            assert self._current is not None, "start() must be called before command()"
+            return self._current
+        if self._current is None:
+            raise RuntimeError("start() must be called before command()")
+        if self.interpolation == "ramp":
+            if control_step == self._collect_at:
+                # Output j arrived: ramp from P_{j-1} (at k_j) to P_j, due at k_{j+1}.
+                self._collect_at = -1
+                y = self._collect()
+                if y is not None:
+                    self._begin_segment(
+                        self._begin, self._segment_steps, self._predicted(y, self._prediction)
+                    )
+            if event is not None:
+                # Reach the last prediction exactly; its successor comes next control step.
+                # Until then ω stays the previous segment's slope (start[7:14]).
+                self._start[0:7] = self._target[0:7]
+                self._start[14:21] = self._target[14:21]
+                if self.lead_s:
+                    self._start[0:7] += self.lead_s * self._start[7:14]
+                self._delta[:] = 0.0
+                self._begin = control_step
+                self._segment_steps = self.scheduler.next_step_control_step - control_step
+                self._send(control_step, follower)
+                self._collect_at = control_step + 1
+        elif event is not None:  # predictive
+            y = self._collect()
+            if y is not None:
+                end = self._predicted(y, self._out)  # scratch: overwritten below
+                if self._predictions:
+                    # E_j = P_j + (P_j - P_{j-1}); remember P_j for the next step.
+                    np.subtract(end, self._prediction, out=self._delta)
+                    self._prediction[:] = end
+                    end += self._delta
+                else:
+                    self._prediction[:] = end
+                self._predictions += 1
+                end = end.copy()
+                self._begin_segment(
+                    control_step, self.scheduler.next_step_control_step - control_step, end
+                )
+            self._send(control_step, follower)
+        out = self._out
+        np.multiply(self._delta, (control_step - self._begin) * self._inv_steps, out=out)
+        out += self._start
+        return self._command
 
     def close(self) -> None:
         """Stops the model thread, if any."""

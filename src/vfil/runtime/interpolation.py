@@ -1,0 +1,101 @@
+"""How Algorithm 2 turns model outputs into a 500 Hz command: interpolation and lead.
+
+The model steps every ``model_period`` T_m (17–120 ms); the follower's 4-channel law wants a
+reference every control period ts = 2 ms. Model output j (input: the follower at model step j)
+predicts the leader at model step j + 1. Three ways to fill the control steps in between, with
+P_j the predicted leader (θ, τ) of output j and k_j the control step of model step j:
+
+* ``hold`` — the paper: P_j is the command from k_{j+1} to k_{j+2}, with the predicted ω × f/f0.
+  The command is on average T_m/2 behind the time P_j predicts (20 ms at 0.6 Hz, 60 ms at 0.2 Hz);
+  the model gets a whole model period to compute.
+* ``ramp`` — a first-order hold on the predictions: from P_{j−1} at k_j linearly to P_j at k_{j+1},
+  which it reaches exactly (the same value at the same control step as ``hold`` applies it), so
+  the command is on time. P_j is needed from k_j + 1 on: the model gets one control period to
+  compute (the paper-size step takes ≈ 0.2–0.4 ms; a threaded model that is not done by then is
+  waited for and counted late).
+* ``predictive`` — keeps the paper's whole period to compute: from k_{j+1} to k_{j+2} it ramps
+  from E_{j−1} to E_j = P_j + (P_j − P_{j−1}), the prediction extrapolated one model period
+  ahead, so it is on time for motion at constant velocity and continuous at every model step
+  (E_0 = P_0: nothing to extrapolate from before the first output).
+
+The velocity reference of ``ramp`` and ``predictive`` is the slope of the commanded θ,
+Δθ/(segment length), so that position and velocity references agree (the model's predicted ω,
+in its normalized time base × f/f0, is used by ``hold`` only); τ is interpolated like θ.
+
+A lead (s) extrapolates the command along its velocity reference, θ + lead · ω: it compensates
+the follower's own tracking lag behind its reference, measured per label by replaying a known
+leader (:mod:`vfil.runtime.latency`), never tuned on closed-loop success.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+Interpolation = Literal["hold", "ramp", "predictive"]
+INTERPOLATIONS: tuple[str, ...] = ("hold", "ramp", "predictive")
+#: Chosen on training labels and trial seeds disjoint from the evaluation's (docs/runtime.md).
+DEFAULT_INTERPOLATION: Interpolation = "ramp"
+MEASURED = "measured"
+
+
+@dataclass(frozen=True)
+class RuntimeConfig:
+    """Delivery of model outputs: interpolation between model steps and the command lead.
+
+    ``lead`` is ``"measured"`` (the follower's tracking lag at the trial's label, measured by
+    replaying a known leader on the trial's rig, cached) or a fixed lead in s (0 = none).
+    """
+
+    interpolation: str = DEFAULT_INTERPOLATION
+    lead: float | str = MEASURED
+
+    def __post_init__(self) -> None:
+        if self.interpolation not in INTERPOLATIONS:
+            raise ValueError(
+                f"RuntimeConfig.interpolation={self.interpolation!r}: expected one of "
+                f"{', '.join(INTERPOLATIONS)}"
+            )
+        if isinstance(self.lead, str):
+            if self.lead != MEASURED:
+                raise ValueError(
+                    f"RuntimeConfig.lead={self.lead!r}: expected {MEASURED!r} or a lead in s"
+                )
+        elif isinstance(self.lead, bool) or not (
+            isinstance(self.lead, (int, float)) and math.isfinite(self.lead) and self.lead >= 0
+        ):
+            raise ValueError(
+                f"RuntimeConfig.lead={self.lead!r}: expected {MEASURED!r} or a finite lead >= 0 s"
+            )
+
+    @property
+    def measured_lead(self) -> bool:
+        """Whether the lead is measured per label rather than fixed."""
+        return self.lead == MEASURED
+
+    def to_dict(self) -> dict[str, object]:
+        """JSON-able settings."""
+        return {"interpolation": self.interpolation, "lead": self.lead}
+
+
+def parse_lead(text: str) -> float | str:
+    """A ``--lead`` value: ``measured``, ``none`` (0 s), or a lead in s (``0.005``, ``5ms``)."""
+    value = text.strip().lower()
+    if value == MEASURED:
+        return MEASURED
+    if value == "none":
+        return 0.0
+    scale = 1.0
+    if value.endswith("ms"):
+        value, scale = value[:-2], 1e-3
+    elif value.endswith("s"):
+        value = value[:-1]
+    try:
+        lead = float(value) * scale
+    except ValueError:
+        raise ValueError(
+            f"--lead {text!r}: expected 'measured', 'none' or a lead such as 5ms"
+        ) from None
+    RuntimeConfig(lead=lead)  # validates
+    return lead

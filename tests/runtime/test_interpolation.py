@@ -1,0 +1,185 @@
+"""Command interpolation between model steps: hold as the paper, ramp on time, predictive ahead."""
+
+import numpy as np
+import pytest
+
+from vfil.control.joint import JointState
+from vfil.runtime.interpolation import RuntimeConfig, parse_lead
+from vfil.runtime.leaders import ModelLeader
+from vfil.runtime.scheduler import ModelStepScheduler
+
+from .test_leaders import Recording, follower
+
+
+def run(leader: ModelLeader, n: int) -> list[JointState]:
+    """Commands of ``n`` control steps, copied (ramp/predictive return views)."""
+    leader.start(follower(0))
+    out = []
+    try:
+        for k in range(n):
+            c = leader.command(k, follower(k))
+            out.append(JointState(c.theta.copy(), c.omega.copy(), c.tau.copy()))
+    finally:
+        leader.close()
+    return out
+
+
+def todays_hold(outputs_of, f_hz: float, n: int, f0: float = 0.6) -> list[JointState]:
+    """Main's ModelLeader.command before interpolation existed, written out for comparison."""
+    scheduler = ModelStepScheduler.vfil(f_hz)
+    to_model = f0 / f_hz
+    from_model = 1.0 / to_model
+    current = JointState(follower(0).theta.copy(), np.zeros(7), np.zeros(7))
+    pending = None
+    commands = []
+    for k in range(n):
+        if scheduler.tick_event() is not None:
+            if pending is not None:
+                y = np.asarray(pending, dtype=float)
+                current = JointState(y[21:28].copy(), y[28:35] * from_model, y[35:42].copy())
+            s = follower(k)
+            x = np.concatenate([s.theta, s.omega * to_model, s.tau, [f_hz]])
+            pending = outputs_of(x)
+        commands.append(current)
+    return commands
+
+
+@pytest.mark.parametrize("threaded", [False, True])
+@pytest.mark.parametrize("f_hz", [0.2, 1.4])
+def test_hold_is_bit_identical_to_todays_algorithm(f_hz, threaded):
+    reference_model = Recording()
+    reference_model.reset()
+    expected = todays_hold(reference_model.policy.step, f_hz, 1500)
+    got = run(ModelLeader(Recording(), "vfil", f_hz, interpolation="hold", threaded=threaded), 1500)
+    for e, g in zip(expected, got, strict=True):
+        for name in ("theta", "omega", "tau"):
+            assert np.array_equal(getattr(e, name), getattr(g, name))
+
+
+@pytest.mark.parametrize("threaded", [False, True])
+@pytest.mark.parametrize("f_hz", [0.2, 0.6, 1.4])
+def test_ramp_reaches_each_prediction_exactly_at_the_next_model_step(f_hz, threaded):
+    model = Recording()
+    leader = ModelLeader(model, "vfil", f_hz, interpolation="ramp", threaded=threaded)
+    commands = run(leader, 2000)
+    steps = leader.model_step_control_steps
+    hold = run(ModelLeader(Recording(), "vfil", f_hz, interpolation="hold"), 2000)
+    for j in range(1, len(steps) - 1):
+        k = steps[j]  # model step j: output j − 1 is due now, exactly
+        y = model.outputs[j - 1]
+        assert np.array_equal(commands[k].theta, y[21:28])
+        assert np.array_equal(commands[k].tau, y[35:42])
+        assert np.array_equal(commands[k].theta, hold[k].theta)  # where hold applies it
+        # In between: on the straight line from output j − 1 to output j.
+        n = steps[j + 1] - k
+        for i in range(1, n):
+            s = i / n
+            np.testing.assert_allclose(
+                commands[k + i].theta,
+                y[21:28] + s * (model.outputs[j][21:28] - y[21:28]),
+                rtol=0,
+                atol=1e-12,
+            )
+            # ω agrees with θ: the slope of the segment (rad/s).
+            np.testing.assert_allclose(
+                commands[k + i].omega,
+                (model.outputs[j][21:28] - y[21:28]) / (n * 0.002),
+                rtol=1e-12,
+                atol=1e-12,
+            )
+
+
+def test_ramp_starts_from_the_start_pose():
+    leader = ModelLeader(Recording(), "vfil", 0.6, interpolation="ramp")
+    commands = run(leader, 30)
+    assert np.array_equal(commands[0].theta, follower(0).theta)
+    assert np.array_equal(commands[0].omega, np.zeros(7))
+
+
+@pytest.mark.parametrize("f_hz", [0.2, 1.0])
+def test_predictive_ramps_to_the_prediction_extrapolated_one_period(f_hz):
+    model = Recording()
+    leader = ModelLeader(model, "vfil", f_hz, interpolation="predictive")
+    commands = run(leader, 2000)
+    steps = leader.model_step_control_steps
+    p = [y[21:28] for y in model.outputs]
+    for j in range(2, len(steps) - 1):
+        k = steps[j + 1]  # output j is applied here (the paper's timing) ...
+        n = steps[j + 2] - k if j + 2 < len(steps) else None
+        e_prev = 2 * p[j - 1] - p[j - 2] if j >= 2 else p[j - 1]
+        e = 2 * p[j] - p[j - 1]
+        np.testing.assert_allclose(commands[k].theta, e_prev, atol=1e-12)  # continuous
+        if n is not None:
+            mid = k + n // 2
+            s = (n // 2) / n
+            np.testing.assert_allclose(commands[mid].theta, e_prev + s * (e - e_prev), atol=1e-12)
+            np.testing.assert_allclose(commands[mid].omega, (e - e_prev) / (n * 0.002), atol=1e-9)
+        if j > 8:
+            break
+
+
+def test_predictive_is_on_time_for_motion_at_constant_velocity():
+    """A model whose predicted leader moves at constant velocity: the command follows it."""
+
+    class Ramp:
+        def reset(self) -> None:
+            self.j = 0
+
+        def step(self, x: np.ndarray) -> np.ndarray:
+            self.j += 1
+            y = np.zeros(42)
+            y[21:28] = 0.1 * self.j  # predicts θ = 0.1 rad per model step at step j + 1
+            return y
+
+    f_hz = 0.6  # T_m = 40 ms = 20 control steps: output j (predicting step j + 1) = 0.1 (j + 1)
+    for mode, late in (("hold", 19 / 40), ("ramp", 0.0), ("predictive", 0.0)):
+        leader = ModelLeader(Ramp(), "vfil", f_hz, interpolation=mode)
+        commands = run(leader, 400)
+        k = np.arange(100, 400)
+        ideal = 0.1 * k / 20  # the predicted trajectory at the control steps (rad)
+        lag = (ideal - np.array([commands[i].theta[0] for i in k])) / 0.1  # in model periods
+        assert abs(lag.mean() - late) < 0.03, (mode, lag.mean())
+
+
+@pytest.mark.parametrize("mode", ["hold", "ramp", "predictive"])
+def test_lead_extrapolates_the_command_along_its_velocity(mode):
+    lead = 0.007
+    base = run(ModelLeader(Recording(), "vfil", 1.0, interpolation=mode), 600)
+    led = run(ModelLeader(Recording(), "vfil", 1.0, interpolation=mode, lead_s=lead), 600)
+    for a, b in zip(base, led, strict=True):
+        np.testing.assert_allclose(b.theta, a.theta + lead * a.omega, atol=1e-12)
+        np.testing.assert_array_equal(b.omega, a.omega)
+        np.testing.assert_array_equal(b.tau, a.tau)
+    assert any(np.abs(b.theta - a.theta).max() > 1e-6 for a, b in zip(base, led, strict=True))
+
+
+def test_follower_prediction_error_is_scored_against_the_next_input():
+    model = Recording()
+    leader = ModelLeader(model, "vfil", 1.0, interpolation="ramp")
+    run(leader, 600)
+    rms = leader.follower_prediction_rms()
+    x = np.array(model.inputs[1:])
+    y = np.array(model.outputs[:-1])
+    d = x[:, :21] - y[:, :21]
+    assert rms["n"] == len(d)
+    np.testing.assert_allclose(rms["theta_rad"], np.sqrt(np.mean(d[:, 0:7] ** 2)))
+    np.testing.assert_allclose(rms["omega_rad_s"], np.sqrt(np.mean(d[:, 7:14] ** 2)) * 1.0 / 0.6)
+    np.testing.assert_allclose(rms["tau_nm"], np.sqrt(np.mean(d[:, 14:21] ** 2)))
+    assert leader.diagnostics()["interpolation"] == "ramp"
+
+
+def test_runtime_config_refuses_bad_values_by_name():
+    with pytest.raises(ValueError, match="interpolation='linear'"):
+        RuntimeConfig(interpolation="linear")
+    with pytest.raises(ValueError, match="lead"):
+        RuntimeConfig(lead=-0.001)
+    with pytest.raises(ValueError, match="lead"):
+        RuntimeConfig(lead="auto")
+    with pytest.raises(ValueError, match="interpolation"):
+        ModelLeader(Recording(), "vfil", 0.6, interpolation="linear")
+    assert parse_lead("measured") == "measured"
+    assert parse_lead("none") == 0.0
+    assert parse_lead("5ms") == pytest.approx(0.005)
+    assert parse_lead("0.004") == pytest.approx(0.004)
+    with pytest.raises(ValueError, match="--lead"):
+        parse_lead("soon")
