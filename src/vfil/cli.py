@@ -145,6 +145,7 @@ def resolve_checkpoint(run: str) -> Path:
 def _cmd_evaluate(args: argparse.Namespace) -> int:
     from vfil.eval.protocol import EvaluationPlan, Sources
     from vfil.eval.run import run_evaluation
+    from vfil.runtime.interpolation import RuntimeConfig, parse_lead
     from vfil.teleop.collect import parse_list
 
     methods = tuple(m.strip() for m in args.methods.split(",") if m.strip())
@@ -163,13 +164,15 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         trials=args.trials,
         seed=args.seed,
     )
+    out = Path(args.out)
     sources = Sources(
         vfil_checkpoint=resolve_checkpoint(args.vfil) if args.vfil else None,
         cfil_checkpoint=resolve_checkpoint(args.cfil) if args.cfil else None,
         dataset=Path(args.data) if args.data else None,
         threaded_model=args.threaded,
+        runtime=RuntimeConfig(interpolation=args.interpolation, lead=parse_lead(args.lead)),
+        lag_cache=Path(args.lag_cache) if args.lag_cache else out / "tracking_lag.json",
     )
-    out = Path(args.out)
     results, elapsed = run_evaluation(
         out, plan, sources, workers=args.workers, show_progress=not args.quiet
     )
@@ -302,6 +305,28 @@ def build_parser() -> argparse.ArgumentParser:
         "--threaded",
         action="store_true",
         help="run the model on its own thread, as the real-time runtime does",
+    )
+    from vfil.runtime.interpolation import DEFAULT_INTERPOLATION, INTERPOLATIONS
+
+    ev.add_argument(
+        "--interpolation",
+        default=DEFAULT_INTERPOLATION,
+        choices=INTERPOLATIONS,
+        help="how the command moves between model steps: hold (the paper), ramp (to each "
+        "prediction at its model step), predictive (ramp to the prediction extrapolated one "
+        f"model period) (default {DEFAULT_INTERPOLATION})",
+    )
+    ev.add_argument(
+        "--lead",
+        default="measured",
+        help="command lead: 'measured' (the follower's tracking lag at each label, measured "
+        "by replaying the 0.6 Hz demonstration of --data; cached), 'none', or a time such as "
+        "5ms (default measured)",
+    )
+    ev.add_argument(
+        "--lag-cache",
+        default=None,
+        help="JSON cache of measured tracking lags (default OUT/tracking_lag.json)",
     )
     ev.add_argument("--quiet", action="store_true", help="no progress bar")
     ev.set_defaults(func=_cmd_evaluate)

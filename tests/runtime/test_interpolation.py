@@ -172,7 +172,7 @@ def test_runtime_config_refuses_bad_values_by_name():
     with pytest.raises(ValueError, match="interpolation='linear'"):
         RuntimeConfig(interpolation="linear")
     with pytest.raises(ValueError, match="lead"):
-        RuntimeConfig(lead=-0.001)
+        RuntimeConfig(lead=float("nan"))
     with pytest.raises(ValueError, match="lead"):
         RuntimeConfig(lead="auto")
     with pytest.raises(ValueError, match="interpolation"):

@@ -12,13 +12,15 @@ import os
 import sys
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
 from vfil.data import Episode, open_dataset
 from vfil.eval.trial import METHODS, TrialConfig, TrialResult, TrialSpec, run_trial
+from vfil.runtime.interpolation import RuntimeConfig
+from vfil.runtime.latency import LagCache
 from vfil.runtime.leaders import LeaderSource, ModelLeader, PlaybackLeader
 
 PAPER_LABELS_HZ: tuple[float, ...] = (0.2, 0.6, 1.0, 1.4)
@@ -63,13 +65,21 @@ class EvaluationPlan:
 
 @dataclass(frozen=True)
 class Sources:
-    """Where each method's leader comes from: trained runs (checkpoint dirs) and the dataset."""
+    """Where each method's leader comes from, and how the runtime delivers a model's output.
+
+    ``runtime``: interpolation and lead (:class:`RuntimeConfig`). A measured lead replays the
+    dataset's 0.6 Hz demonstration per (height, label) (:mod:`vfil.eval.latency`), cached in
+    ``lag_cache``; ``leads_s`` holds the measured (height m, label Hz, lead s) triples.
+    """
 
     vfil_checkpoint: Path | None = None
     cfil_checkpoint: Path | None = None
     dataset: Path | None = None
     playback_base_frequency_hz: float = 0.6
     threaded_model: bool = False
+    runtime: RuntimeConfig = field(default_factory=RuntimeConfig)
+    lag_cache: Path | None = None
+    leads_s: tuple[tuple[float, float, float], ...] = ()
 
     def check(self, methods: tuple[str, ...]) -> None:
         """Refuses a plan whose methods lack their source, naming what is missing."""
@@ -82,6 +92,49 @@ class Sources:
         if missing:
             flags = {"vfil": "--vfil RUN", "cfil": "--cfil RUN", "playback": "--data DIR"}
             raise ValueError("no source for " + ", ".join(f"{m} ({flags[m]})" for m in missing))
+        models = [m for m in methods if m in ("vfil", "cfil")]
+        if models and self.runtime.measured_lead and self.dataset is None:
+            raise ValueError(
+                "the measured lead replays a demonstration: give --data DIR, or --lead none"
+            )
+
+    def lead_for(self, height_m: float, f_label_hz: float) -> float | None:
+        """The lead (s) of trials at this height and label: fixed, measured, or None if unknown."""
+        if not self.runtime.measured_lead:
+            return float(self.runtime.lead)
+        for h, f, lead in self.leads_s:
+            if abs(h - height_m) < 1e-9 and abs(f - f_label_hz) < 1e-12:
+                return lead
+        return None
+
+    def with_measured_leads(self, specs: list[TrialSpec], config: TrialConfig) -> Sources:
+        """These sources with the lead of every model trial's (height, label) measured."""
+        if not self.runtime.measured_lead:
+            return self
+        pairs = sorted({(s.height_m, s.f_label_hz) for s in specs if s.method != "playback"})
+        missing = [(h, f) for h, f in pairs if self.lead_for(h, f) is None]
+        if not missing:
+            return self
+        measured = [(h, f, _measure_lead(self, h, f, config)) for h, f in missing]
+        return replace(self, leads_s=self.leads_s + tuple(measured))
+
+
+def _measure_lead(
+    sources: Sources, height_m: float, f_label_hz: float, config: TrialConfig
+) -> float:
+    from vfil.eval.latency import follower_tracking_lag
+
+    if sources.dataset is None:
+        raise ValueError("the measured lead replays a demonstration: give --data DIR")
+    record = follower_tracking_lag(
+        sources.dataset,
+        height_m,
+        f_label_hz,
+        config,
+        base_frequency_hz=sources.playback_base_frequency_hz,
+        cache=LagCache(sources.lag_cache) if sources.lag_cache is not None else None,
+    )
+    return float(record["lag_s"])
 
 
 _POLICIES: dict[str, object] = {}
@@ -129,8 +182,13 @@ def playback_demonstration(
     return _DEMOS[key]
 
 
-def make_leader(spec: TrialSpec, sources: Sources, control_period_s: float) -> LeaderSource:
-    """The leader source of one trial's method."""
+def make_leader(
+    spec: TrialSpec,
+    sources: Sources,
+    control_period_s: float,
+    config: TrialConfig | None = None,
+) -> LeaderSource:
+    """The leader source of one trial's method (a missing measured lead is measured now)."""
     if spec.method == "playback":
         assert sources.dataset is not None
         demo, loop = playback_demonstration(
@@ -155,6 +213,9 @@ def make_leader(spec: TrialSpec, sources: Sources, control_period_s: float) -> L
             f"{path}: checkpoint was trained with method {trained!r}, not {spec.method!r}"
         )
     norm = extra.get("normalization", {}) if isinstance(extra.get("normalization"), dict) else {}
+    lead = sources.lead_for(spec.height_m, spec.f_label_hz)
+    if lead is None:
+        lead = _measure_lead(sources, spec.height_m, spec.f_label_hz, config or TrialConfig())
     return ModelLeader(
         policy,
         spec.method,
@@ -163,6 +224,8 @@ def make_leader(spec: TrialSpec, sources: Sources, control_period_s: float) -> L
         model_rate_hz=float(norm.get("model_rate_hz", 25.0)),
         control_period_s=control_period_s,
         threaded=sources.threaded_model,
+        interpolation=sources.runtime.interpolation,
+        lead_s=lead,
     )
 
 
@@ -175,7 +238,7 @@ def _run_one(
         torch.set_num_threads(1)
     except ImportError:  # pragma: no cover - torch is a dependency
         pass
-    leader = make_leader(spec, sources, config.rig.sim.control_period_s)
+    leader = make_leader(spec, sources, config.rig.sim.control_period_s, config)
     result, trace = run_trial(spec, leader, config)
     if traces is not None:
         trace.save(traces / f"{spec.name}.npz")
@@ -198,6 +261,7 @@ def evaluate(
     config = config or TrialConfig()
     sources.check(plan.methods)
     specs = plan.specs()
+    sources = sources.with_measured_leads(specs, config)  # once, before the workers fork
     workers = max(1, min(workers or os.cpu_count() or 1, len(specs)))
     results: list[TrialResult | None] = [None] * len(specs)
 

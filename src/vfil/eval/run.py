@@ -30,6 +30,7 @@ def run_evaluation(
     sources.check(plan.methods)
     if sources.dataset is not None and not (sources.dataset / "dataset.json").is_file():
         raise FileNotFoundError(f"{sources.dataset}: no dataset here (expected dataset.json)")
+    sources = sources.with_measured_leads(plan.specs(), config)  # recorded in settings.json
     out.mkdir(parents=True, exist_ok=True)
     for stale in (out / "traces").glob("*.npz"):  # traces of an earlier plan would mix in
         stale.unlink()

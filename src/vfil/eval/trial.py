@@ -98,6 +98,7 @@ class TrialResult:
     model_steps: int
     failure: str | None
     real_time_factor: float
+    runtime: dict[str, object] | None = None  # the model leader's diagnostics(), if any
 
     def to_dict(self) -> dict[str, object]:
         """JSON-able record."""
@@ -283,5 +284,15 @@ def run_trial(
         model_steps=len(steps),
         failure=stats.failure,
         real_time_factor=round(stats.real_time_factor, 2),
+        runtime=_json_safe(getattr(leader, "diagnostics", lambda: None)()),
     )
     return result, trace
+
+
+def _json_safe(value: object) -> object:
+    """NaN and inf become None, so that results.json stays valid JSON."""
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value

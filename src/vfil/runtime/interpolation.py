@@ -45,7 +45,8 @@ class RuntimeConfig:
     """Delivery of model outputs: interpolation between model steps and the command lead.
 
     ``lead`` is ``"measured"`` (the follower's tracking lag at the trial's label, measured by
-    replaying a known leader on the trial's rig, cached) or a fixed lead in s (0 = none).
+    replaying a known leader on the trial's rig, cached; negative if the follower runs ahead)
+    or a fixed lead in s (0 = none, negative delays the command).
     """
 
     interpolation: str = DEFAULT_INTERPOLATION
@@ -63,10 +64,10 @@ class RuntimeConfig:
                     f"RuntimeConfig.lead={self.lead!r}: expected {MEASURED!r} or a lead in s"
                 )
         elif isinstance(self.lead, bool) or not (
-            isinstance(self.lead, (int, float)) and math.isfinite(self.lead) and self.lead >= 0
+            isinstance(self.lead, (int, float)) and math.isfinite(self.lead)
         ):
             raise ValueError(
-                f"RuntimeConfig.lead={self.lead!r}: expected {MEASURED!r} or a finite lead >= 0 s"
+                f"RuntimeConfig.lead={self.lead!r}: expected {MEASURED!r} or a finite lead in s"
             )
 
     @property

@@ -89,8 +89,8 @@ class ModelLeader:
             raise ValueError(
                 f"interpolation={self.interpolation!r}: expected one of {', '.join(INTERPOLATIONS)}"
             )
-        if not (math.isfinite(self.lead_s) and self.lead_s >= 0):
-            raise ValueError(f"lead_s={self.lead_s!r}: the lead must be a finite time >= 0 s")
+        if not math.isfinite(self.lead_s):
+            raise ValueError(f"lead_s={self.lead_s!r}: the lead must be a finite time (s)")
         if not (self.frequency_hz > 0 and math.isfinite(self.frequency_hz)):
             raise ValueError(
                 f"frequency_hz={self.frequency_hz!r}: the commanded frequency must be > 0"

@@ -1,0 +1,130 @@
+"""Measuring the follower's tracking lag at a label on the trials' rig, for the runtime's lead.
+
+The known leader is the demonstration that the playback method replays (the first 0.6 Hz
+demonstration at the board height), time-scaled to the label by :class:`PlaybackLeader`, run
+on the follower-only world of a trial without its seeded variation (nominal start pose, eraser
+place and board height; sensor-noise seed 0). From the start of its looped wiping segment
+(second upward stroke) for ``strokes`` strokes, the lag of the follower's measured angles
+behind the commanded ones is estimated (least squares over shifts) on the joints that carry
+the motion (:func:`vfil.runtime.latency.tracking_lag_s`). The result depends on the rig, the
+height and the label only, so it is cached per (rig configuration, label, demonstration) in a
+JSON file.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from vfil.control.joint import JointState
+from vfil.data.storage import episode_digest
+from vfil.eval.trial import TrialConfig, TrialSpec, trial_rig_config
+from vfil.rig import Rig, RigConfig
+from vfil.runtime.latency import LagCache, lag_key, motion_joints, tracking_lag_s
+from vfil.runtime.leaders import PlaybackLeader
+from vfil.runtime.loop import AutonomousLoop
+
+
+@dataclass(frozen=True)
+class LagMeasurement:
+    """How the lag is measured: strokes of the wiping loop (count), the search range (s)."""
+
+    strokes: int = 3
+    max_lag_s: float = 0.1
+    joint_fraction: float = 0.25
+
+    def __post_init__(self) -> None:
+        if self.strokes < 1:
+            raise ValueError(f"LagMeasurement.strokes={self.strokes}: must be >= 1")
+        if not (0 < self.max_lag_s < 1):
+            raise ValueError(f"LagMeasurement.max_lag_s={self.max_lag_s}: must lie in (0, 1) s")
+
+
+def nominal_rig_config(height_m: float, f_label_hz: float, config: TrialConfig) -> RigConfig:
+    """The trials' rig at this height without their seeded variation (lag measurements)."""
+    still = replace(
+        config, start_pose_std_rad=0.0, eraser_xy_scatter_m=0.0, board_height_jitter_m=0.0
+    )
+    return trial_rig_config(TrialSpec("playback", height_m, f_label_hz, 0, 0), still)
+
+
+def follower_tracking_lag(
+    dataset: Path,
+    height_m: float,
+    f_label_hz: float,
+    config: TrialConfig | None = None,
+    base_frequency_hz: float = 0.6,
+    measurement: LagMeasurement | None = None,
+    cache: LagCache | None = None,
+) -> dict[str, object]:
+    """The follower's tracking lag (s) at ``f_label_hz``, measured or read from ``cache``.
+
+    Returns the record: ``lag_s``, the joints it was measured on, label, height and the key.
+    """
+    from vfil.eval.protocol import playback_demonstration
+
+    config = config or TrialConfig()
+    measurement = measurement or LagMeasurement()
+    demo, loop = playback_demonstration(dataset, height_m, base_frequency_hz)
+    rig_config = nominal_rig_config(height_m, f_label_hz, config)
+    key = lag_key(
+        {
+            "rig": asdict(rig_config),
+            "f_label_hz": f_label_hz,
+            "base_frequency_hz": base_frequency_hz,
+            "leader": episode_digest(demo),
+            "measurement": asdict(measurement),
+        }
+    )
+    if cache is not None and (hit := cache.get(key)) is not None:
+        return hit
+    control_period = rig_config.sim.control_period_s
+    speed = f_label_hz / base_frequency_hz
+    start_s = loop[0] / speed  # trial time of the window (s)
+    stop_s = (loop[0] + measurement.strokes / base_frequency_hz) / speed
+    n = math.ceil(stop_s / control_period) + round(measurement.max_lag_s / control_period) + 1
+    first = round(start_s / control_period)
+    leader = PlaybackLeader(
+        demo.leader_theta,
+        demo.leader_omega,
+        demo.leader_tau,
+        demo.sample_rate_hz,
+        f_label_hz,
+        base_frequency_hz=base_frequency_hz,
+        control_period_s=control_period,
+        loop_s=loop,
+    )
+    rig = Rig(rig_config)
+    commanded = np.zeros((n, demo.leader_theta.shape[1]))
+    measured = np.zeros_like(commanded)
+
+    def record(k: int, state: JointState, command: JointState) -> None:
+        commanded[k] = command.theta
+        measured[k] = state.theta  # the encoders read at the start of step k
+
+    stats = AutonomousLoop(rig.sim, rig.follower_controller(), leader).run(n, on_step=record)
+    if stats.failure is not None:
+        raise RuntimeError(f"lag measurement at {f_label_hz:g} Hz failed: {stats.failure}")
+    margin = round(measurement.max_lag_s / control_period)
+    window = slice(max(first - margin, 0), n)  # the margin lets the reference shift in the record
+    joints = motion_joints(commanded[first:], measurement.joint_fraction)
+    lag = tracking_lag_s(
+        commanded[window][:, joints],
+        measured[window][:, joints],
+        control_period,
+        measurement.max_lag_s,
+    )
+    record_out: dict[str, object] = {
+        "lag_s": lag,
+        "f_label_hz": f_label_hz,
+        "height_m": height_m,
+        "joints": list(joints),
+        "window_s": [round(float(start_s), 4), round(float(stop_s), 4)],
+        "key": key,
+    }
+    if cache is not None:
+        cache.put(key, record_out)
+    return record_out
