@@ -120,7 +120,10 @@ class ModelLeader:
         n = 3 * N_JOINTS
         self._start = np.zeros(n)
         self._delta = np.zeros(n)
+        self._increment = np.zeros(n)  # delta / steps: added once per control step
         self._out = np.zeros(n)
+        self._hold_mode = self.interpolation == "hold"
+        self._ramp_mode = self.interpolation == "ramp"
         self._command = JointState(self._out[0:7], self._out[7:14], self._out[14:21])
         self._target = np.zeros(n)  # the segment's end: P (ramp) or E (predictive), ω slot 0
         self._prediction = np.zeros(n)  # P_{j-1} (predictive), ω slot 0
@@ -149,6 +152,8 @@ class ModelLeader:
         start = np.concatenate([self._current.theta, self._current.omega, self._current.tau])
         self._start[:] = start
         self._delta[:] = 0.0
+        self._increment[:] = 0.0
+        self._out[:] = start
         self._target[:] = start
         self._prediction[:] = start
         self._begin = 0
@@ -274,6 +279,7 @@ class ModelLeader:
         self._begin = control_step
         self._segment_steps = steps
         self._inv_steps = 1.0 / steps
+        np.multiply(delta, self._inv_steps, out=self._increment)
 
     def command(self, control_step: int, follower: JointState) -> JointState:
         """The follower's reference at this control step (see :mod:`vfil.runtime.interpolation`).
@@ -282,7 +288,12 @@ class ModelLeader:
         one buffer, valid until the next call (copy what you keep).
         """
         event = self.scheduler.tick_event()
-        if self.interpolation == "hold":
+        if event is None and control_step != self._collect_at and not self._hold_mode:
+            # Between model steps: one step further along the segment (exact at its ends,
+            # where the slow path below sets the command from the segment's start).
+            np.add(self._out, self._increment, out=self._out)
+            return self._command
+        if self._hold_mode:
             if event is not None:
                 previous = self._collect()
                 if previous is not None:
@@ -298,7 +309,7 @@ class ModelLeader:
             return self._current
         if self._current is None:
             raise RuntimeError("start() must be called before command()")
-        if self.interpolation == "ramp":
+        if self._ramp_mode:
             if control_step == self._collect_at:
                 # Output j arrived: ramp from P_{j-1} (at k_j) to P_j, due at k_{j+1}.
                 self._collect_at = -1
@@ -315,6 +326,7 @@ class ModelLeader:
                 if self.lead_s:
                     self._start[0:7] += self.lead_s * self._start[7:14]
                 self._delta[:] = 0.0
+                self._increment[:] = 0.0
                 self._begin = control_step
                 self._segment_steps = self.scheduler.next_step_control_step - control_step
                 self._send(control_step, follower)
