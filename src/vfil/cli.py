@@ -170,7 +170,11 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         cfil_checkpoint=resolve_checkpoint(args.cfil) if args.cfil else None,
         dataset=Path(args.data) if args.data else None,
         threaded_model=args.threaded,
-        runtime=RuntimeConfig(interpolation=args.interpolation, lead=parse_lead(args.lead)),
+        runtime=RuntimeConfig(
+            interpolation=args.interpolation,
+            lead=parse_lead(args.lead),
+            velocity_reference=args.velocity_reference,
+        ),
         lag_cache=Path(args.lag_cache) if args.lag_cache else out / "tracking_lag.json",
     )
     results, elapsed = run_evaluation(
@@ -306,7 +310,12 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="run the model on its own thread, as the real-time runtime does",
     )
-    from vfil.runtime.interpolation import DEFAULT_INTERPOLATION, INTERPOLATIONS
+    from vfil.runtime.interpolation import (
+        DEFAULT_INTERPOLATION,
+        DEFAULT_VELOCITY_REFERENCE,
+        INTERPOLATIONS,
+        VELOCITY_REFERENCES,
+    )
 
     ev.add_argument(
         "--interpolation",
@@ -322,6 +331,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="command lead: 'measured' (the follower's tracking lag at each label, measured "
         "by replaying the 0.6 Hz demonstration of --data; cached), 'none', or a time such as "
         "5ms (default measured)",
+    )
+    ev.add_argument(
+        "--velocity-reference",
+        default=DEFAULT_VELOCITY_REFERENCE,
+        choices=VELOCITY_REFERENCES,
+        help="ω handed to the 4-channel law by ramp/predictive: model (the predicted leader ω "
+        "× f/f0, interpolated like θ) or slope (Δθ over the segment) "
+        f"(default {DEFAULT_VELOCITY_REFERENCE})",
     )
     ev.add_argument(
         "--lag-cache",

@@ -56,11 +56,14 @@ def test_hold_is_bit_identical_to_todays_algorithm(f_hz, threaded):
             assert np.array_equal(getattr(e, name), getattr(g, name))
 
 
+@pytest.mark.parametrize("velocity", ["model", "slope"])
 @pytest.mark.parametrize("threaded", [False, True])
 @pytest.mark.parametrize("f_hz", [0.2, 0.6, 1.4])
-def test_ramp_reaches_each_prediction_exactly_at_the_next_model_step(f_hz, threaded):
+def test_ramp_reaches_each_prediction_exactly_at_the_next_model_step(f_hz, threaded, velocity):
     model = Recording()
-    leader = ModelLeader(model, "vfil", f_hz, interpolation="ramp", threaded=threaded)
+    leader = ModelLeader(
+        model, "vfil", f_hz, interpolation="ramp", threaded=threaded, velocity_reference=velocity
+    )
     commands = run(leader, 2000)
     steps = leader.model_step_control_steps
     hold = run(ModelLeader(Recording(), "vfil", f_hz, interpolation="hold"), 2000)
@@ -80,13 +83,13 @@ def test_ramp_reaches_each_prediction_exactly_at_the_next_model_step(f_hz, threa
                 rtol=0,
                 atol=1e-12,
             )
-            # ω agrees with θ: the slope of the segment (rad/s).
-            np.testing.assert_allclose(
-                commands[k + i].omega,
-                (model.outputs[j][21:28] - y[21:28]) / (n * 0.002),
-                rtol=1e-12,
-                atol=1e-12,
-            )
+            if velocity == "slope":  # ω is the slope of the segment (rad/s)
+                expected = (model.outputs[j][21:28] - y[21:28]) / (n * 0.002)
+            else:  # the predicted ω × f/f0, on the same line in time as θ
+                w0, w1 = y[28:35] * f_hz / 0.6, model.outputs[j][28:35] * f_hz / 0.6
+                expected = w0 + s * (w1 - w0)
+            np.testing.assert_allclose(commands[k + i].omega, expected, rtol=1e-9, atol=1e-9)
+        assert np.allclose(commands[k].omega, hold[k].omega) == (velocity == "model")
 
 
 def test_ramp_starts_from_the_start_pose():
@@ -96,24 +99,40 @@ def test_ramp_starts_from_the_start_pose():
     assert np.array_equal(commands[0].omega, np.zeros(7))
 
 
+@pytest.mark.parametrize("velocity", ["model", "slope"])
 @pytest.mark.parametrize("f_hz", [0.2, 1.0])
-def test_predictive_ramps_to_the_prediction_extrapolated_one_period(f_hz):
+def test_predictive_ramps_to_the_prediction_extrapolated_one_period(f_hz, velocity):
     model = Recording()
-    leader = ModelLeader(model, "vfil", f_hz, interpolation="predictive")
+    leader = ModelLeader(
+        model, "vfil", f_hz, interpolation="predictive", velocity_reference=velocity
+    )
     commands = run(leader, 2000)
     steps = leader.model_step_control_steps
     p = [y[21:28] for y in model.outputs]
+    w = [y[28:35] * f_hz / 0.6 for y in model.outputs]  # predicted ω in real time (rad/s)
+
+    def extrapolated(j: int) -> np.ndarray:
+        if velocity == "slope":
+            return 2 * p[j] - p[j - 1]
+        return p[j] + leader.model_period_s * w[j]
+
     for j in range(2, len(steps) - 1):
         k = steps[j + 1]  # output j is applied here (the paper's timing) ...
         n = steps[j + 2] - k if j + 2 < len(steps) else None
-        e_prev = 2 * p[j - 1] - p[j - 2] if j >= 2 else p[j - 1]
-        e = 2 * p[j] - p[j - 1]
+        e_prev, e = extrapolated(j - 1), extrapolated(j)
         np.testing.assert_allclose(commands[k].theta, e_prev, atol=1e-12)  # continuous
         if n is not None:
             mid = k + n // 2
             s = (n // 2) / n
             np.testing.assert_allclose(commands[mid].theta, e_prev + s * (e - e_prev), atol=1e-12)
-            np.testing.assert_allclose(commands[mid].omega, (e - e_prev) / (n * 0.002), atol=1e-9)
+            if velocity == "slope":
+                np.testing.assert_allclose(
+                    commands[mid].omega, (e - e_prev) / (n * 0.002), atol=1e-9
+                )
+            else:
+                np.testing.assert_allclose(
+                    commands[mid].omega, w[j - 1] + s * (w[j] - w[j - 1]), atol=1e-9
+                )
         if j > 8:
             break
 
@@ -129,11 +148,14 @@ def test_predictive_is_on_time_for_motion_at_constant_velocity():
             self.j += 1
             y = np.zeros(42)
             y[21:28] = 0.1 * self.j  # predicts θ = 0.1 rad per model step at step j + 1
+            y[28:35] = 0.1 / 0.04  # and its velocity, in normalized time (rad/s)
             return y
 
     f_hz = 0.6  # T_m = 40 ms = 20 control steps: output j (predicting step j + 1) = 0.1 (j + 1)
-    for mode, late in (("hold", 19 / 40), ("ramp", 0.0), ("predictive", 0.0)):
-        leader = ModelLeader(Ramp(), "vfil", f_hz, interpolation=mode)
+    cases = [("hold", "model", 19 / 40)]
+    cases += [(m, v, 0.0) for m in ("ramp", "predictive") for v in ("model", "slope")]
+    for mode, velocity, late in cases:
+        leader = ModelLeader(Ramp(), "vfil", f_hz, interpolation=mode, velocity_reference=velocity)
         commands = run(leader, 400)
         k = np.arange(100, 400)
         ideal = 0.1 * k / 20  # the predicted trajectory at the control steps (rad)
@@ -141,11 +163,13 @@ def test_predictive_is_on_time_for_motion_at_constant_velocity():
         assert abs(lag.mean() - late) < 0.03, (mode, lag.mean())
 
 
+@pytest.mark.parametrize("velocity", ["model", "slope"])
 @pytest.mark.parametrize("mode", ["hold", "ramp", "predictive"])
-def test_lead_extrapolates_the_command_along_its_velocity(mode):
+def test_lead_extrapolates_the_command_along_its_velocity(mode, velocity):
     lead = 0.007
-    base = run(ModelLeader(Recording(), "vfil", 1.0, interpolation=mode), 600)
-    led = run(ModelLeader(Recording(), "vfil", 1.0, interpolation=mode, lead_s=lead), 600)
+    kw = {"interpolation": mode, "velocity_reference": velocity}
+    base = run(ModelLeader(Recording(), "vfil", 1.0, **kw), 600)
+    led = run(ModelLeader(Recording(), "vfil", 1.0, lead_s=lead, **kw), 600)
     for a, b in zip(base, led, strict=True):
         np.testing.assert_allclose(b.theta, a.theta + lead * a.omega, atol=1e-12)
         np.testing.assert_array_equal(b.omega, a.omega)
@@ -177,9 +201,28 @@ def test_runtime_config_refuses_bad_values_by_name():
         RuntimeConfig(lead="auto")
     with pytest.raises(ValueError, match="interpolation"):
         ModelLeader(Recording(), "vfil", 0.6, interpolation="linear")
+    with pytest.raises(ValueError, match="velocity_reference='fd'"):
+        RuntimeConfig(velocity_reference="fd")
     assert parse_lead("measured") == "measured"
     assert parse_lead("none") == 0.0
     assert parse_lead("5ms") == pytest.approx(0.005)
     assert parse_lead("0.004") == pytest.approx(0.004)
     with pytest.raises(ValueError, match="--lead"):
         parse_lead("soon")
+
+
+def test_sources_give_each_trial_its_lead():
+    from vfil.eval.protocol import Sources
+    from vfil.eval.trial import TrialConfig, TrialSpec
+
+    fixed = Sources(runtime=RuntimeConfig(lead=0.004))
+    assert fixed.lead_for(0.1, 1.4) == 0.004
+    specs = [TrialSpec("vfil", 0.1, 1.4, 0, 1)]
+    assert fixed.with_measured_leads(specs, TrialConfig()) is fixed  # nothing to measure
+    measured = Sources(runtime=RuntimeConfig(lead="measured"), leads_s=((0.1, 1.4, 0.007),))
+    assert measured.lead_for(0.1, 1.4) == 0.007
+    assert measured.lead_for(0.15, 1.4) is None
+    assert measured.with_measured_leads(specs, TrialConfig()) is measured  # already known
+    with pytest.raises(ValueError, match="--data DIR"):
+        Sources(vfil_checkpoint="x", runtime=RuntimeConfig(lead="measured")).check(("vfil",))
+    Sources(vfil_checkpoint="x", runtime=RuntimeConfig(lead=0.0)).check(("vfil",))

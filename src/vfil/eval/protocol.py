@@ -226,6 +226,7 @@ def make_leader(
         threaded=sources.threaded_model,
         interpolation=sources.runtime.interpolation,
         lead_s=lead,
+        velocity_reference=sources.runtime.velocity_reference,
     )
 
 

@@ -120,6 +120,7 @@ def reproduce(config: ReproduceConfig) -> Path:
         vfil_checkpoint=runs["vfil"].best_checkpoint,
         cfil_checkpoint=runs["cfil"].best_checkpoint,
         dataset=demos,
+        lag_cache=out / "eval" / "tracking_lag.json",
     )
     run_evaluation(
         out / "eval",
@@ -132,6 +133,20 @@ def reproduce(config: ReproduceConfig) -> Path:
     walls["evaluate"] = time.perf_counter() - t
     walls["total"] = time.perf_counter() - t0
     return write_report(out, config, evaluation_plan, walls, runs, validations)
+
+
+def _runtime_line(settings: Path) -> str:
+    """Interpolation, lead setting and the measured leads, from an evaluation's settings."""
+    try:
+        sources = json.loads(settings.read_text())["sources"]
+    except (OSError, ValueError, KeyError):
+        return "not recorded"
+    runtime = sources.get("runtime", {})
+    leads = sources.get("leads_s") or []
+    measured = ", ".join(f"{h * 100:g} cm {f:g} Hz: {lead * 1e3:+.1f} ms" for h, f, lead in leads)
+    return f"interpolation `{runtime.get('interpolation')}`, lead `{runtime.get('lead')}`" + (
+        f" (measured tracking lags: {measured})" if measured else ""
+    )
 
 
 def _validation_lines(report: object) -> list[str]:
@@ -199,6 +214,7 @@ def write_report(
         f"- preset: `{config.preset}`; base seed: {config.seed} (every demonstration and trial "
         "seed is spawned from it and recorded in `demos/dataset.json`, `eval/results.json`)",
         f"- trials per cell: {plan.trials}; workers: {config.workers or os.cpu_count()}",
+        f"- runtime (Algorithm 2's delivery): {_runtime_line(out / 'eval' / 'settings.json')}",
         f"- software: {json.dumps(_versions())}",
         f"- machine: {_machine()}",
         "",

@@ -37,6 +37,9 @@ Interpolation = Literal["hold", "ramp", "predictive"]
 INTERPOLATIONS: tuple[str, ...] = ("hold", "ramp", "predictive")
 #: Chosen on training labels and trial seeds disjoint from the evaluation's (docs/runtime.md).
 DEFAULT_INTERPOLATION: Interpolation = "ramp"
+VelocityReference = Literal["model", "slope"]
+VELOCITY_REFERENCES: tuple[str, ...] = ("model", "slope")
+DEFAULT_VELOCITY_REFERENCE: VelocityReference = "model"
 MEASURED = "measured"
 
 
@@ -51,12 +54,18 @@ class RuntimeConfig:
 
     interpolation: str = DEFAULT_INTERPOLATION
     lead: float | str = MEASURED
+    velocity_reference: str = DEFAULT_VELOCITY_REFERENCE
 
     def __post_init__(self) -> None:
         if self.interpolation not in INTERPOLATIONS:
             raise ValueError(
                 f"RuntimeConfig.interpolation={self.interpolation!r}: expected one of "
                 f"{', '.join(INTERPOLATIONS)}"
+            )
+        if self.velocity_reference not in VELOCITY_REFERENCES:
+            raise ValueError(
+                f"RuntimeConfig.velocity_reference={self.velocity_reference!r}: expected one of "
+                f"{', '.join(VELOCITY_REFERENCES)}"
             )
         if isinstance(self.lead, str):
             if self.lead != MEASURED:
@@ -77,7 +86,11 @@ class RuntimeConfig:
 
     def to_dict(self) -> dict[str, object]:
         """JSON-able settings."""
-        return {"interpolation": self.interpolation, "lead": self.lead}
+        return {
+            "interpolation": self.interpolation,
+            "lead": self.lead,
+            "velocity_reference": self.velocity_reference,
+        }
 
 
 def parse_lead(text: str) -> float | str:

@@ -21,7 +21,12 @@ from typing import Literal, Protocol
 import numpy as np
 
 from vfil.control.joint import JointState
-from vfil.runtime.interpolation import DEFAULT_INTERPOLATION, INTERPOLATIONS
+from vfil.runtime.interpolation import (
+    DEFAULT_INTERPOLATION,
+    DEFAULT_VELOCITY_REFERENCE,
+    INTERPOLATIONS,
+    VELOCITY_REFERENCES,
+)
 from vfil.runtime.scheduler import (
     BASE_FREQUENCY_HZ,
     CONTROL_PERIOD_S,
@@ -79,6 +84,7 @@ class ModelLeader:
     threaded: bool = False
     interpolation: str = DEFAULT_INTERPOLATION
     lead_s: float = 0.0
+    velocity_reference: str = DEFAULT_VELOCITY_REFERENCE
     model_step_control_steps: list[int] = field(default_factory=list, init=False)
     late_model_steps: int = field(default=0, init=False)
 
@@ -88,6 +94,11 @@ class ModelLeader:
         if self.interpolation not in INTERPOLATIONS:
             raise ValueError(
                 f"interpolation={self.interpolation!r}: expected one of {', '.join(INTERPOLATIONS)}"
+            )
+        if self.velocity_reference not in VELOCITY_REFERENCES:
+            raise ValueError(
+                f"velocity_reference={self.velocity_reference!r}: expected one of "
+                f"{', '.join(VELOCITY_REFERENCES)}"
             )
         if not math.isfinite(self.lead_s):
             raise ValueError(f"lead_s={self.lead_s!r}: the lead must be a finite time (s)")
@@ -124,9 +135,10 @@ class ModelLeader:
         self._out = np.zeros(n)
         self._hold_mode = self.interpolation == "hold"
         self._ramp_mode = self.interpolation == "ramp"
+        self._slope = self.velocity_reference == "slope"
         self._command = JointState(self._out[0:7], self._out[7:14], self._out[14:21])
-        self._target = np.zeros(n)  # the segment's end: P (ramp) or E (predictive), ω slot 0
-        self._prediction = np.zeros(n)  # P_{j-1} (predictive), ω slot 0
+        self._target = np.zeros(n)  # the segment's end: P (ramp) or E (predictive)
+        self._prediction = np.zeros(n)  # P_{j-1} (predictive)
         self._begin = 0
         self._inv_steps = 1.0
         self._segment_steps = 1
@@ -258,10 +270,10 @@ class ModelLeader:
         }
 
     def _predicted(self, y: np.ndarray, out: np.ndarray) -> np.ndarray:
-        """The predicted leader θ and τ of output ``y`` into ``out`` (21,), its ω slot 0."""
+        """The predicted leader θ, ω × f/f0, τ of output ``y`` into ``out`` (21,)."""
         y = self.decode_checked(y)
         out[0:7] = y[21:28]
-        out[7:14] = 0.0
+        np.multiply(y[28:35], self.velocity_from_model, out=out[7:14])
         out[14:21] = y[35:42]
         return out
 
@@ -270,11 +282,13 @@ class ModelLeader:
         start, delta = self._start, self._delta
         start[:] = self._target
         np.subtract(end, start, out=delta)
-        delta[7:14] = 0.0
-        start[7:14] = delta[0:7]
-        start[7:14] *= 1.0 / (steps * self.control_period_s)  # ω = Δθ / segment (rad/s)
-        if self.lead_s:
+        if self._slope:  # ω = Δθ / segment (rad/s), constant over it
+            delta[7:14] = 0.0
+            start[7:14] = delta[0:7]
+            start[7:14] *= 1.0 / (steps * self.control_period_s)
+        if self.lead_s:  # θ + lead·ω, ω linear over the segment
             start[0:7] += self.lead_s * start[7:14]
+            delta[0:7] += self.lead_s * delta[7:14]
         self._target[:] = end
         self._begin = control_step
         self._segment_steps = steps
@@ -320,9 +334,11 @@ class ModelLeader:
                     )
             if event is not None:
                 # Reach the last prediction exactly; its successor comes next control step.
-                # Until then ω stays the previous segment's slope (start[7:14]).
+                # Until then ω is the prediction's (or stays the previous segment's slope).
                 self._start[0:7] = self._target[0:7]
                 self._start[14:21] = self._target[14:21]
+                if not self._slope:
+                    self._start[7:14] = self._target[7:14]
                 if self.lead_s:
                     self._start[0:7] += self.lead_s * self._start[7:14]
                 self._delta[:] = 0.0
@@ -334,8 +350,11 @@ class ModelLeader:
         elif event is not None:  # predictive
             y = self._collect()
             if y is not None:
-                end = self._predicted(y, self._out)  # scratch: overwritten below
-                if self._predictions:
+                end = self._predicted(y, self._out).copy()
+                if not self._slope:
+                    # E_j = P_j + T_m·ω̂_j: θ along the predicted velocity; ω̂ and τ as predicted.
+                    end[0:7] += self.model_period_s * end[7:14]
+                elif self._predictions:
                     # E_j = P_j + (P_j - P_{j-1}); remember P_j for the next step.
                     np.subtract(end, self._prediction, out=self._delta)
                     self._prediction[:] = end
@@ -343,7 +362,6 @@ class ModelLeader:
                 else:
                     self._prediction[:] = end
                 self._predictions += 1
-                end = end.copy()
                 self._begin_segment(
                     control_step, self.scheduler.next_step_control_step - control_step, end
                 )
