@@ -36,6 +36,8 @@ def main() -> None:
         settings = json.loads((d / "settings.json").read_text())
         runtime = settings["sources"].get("runtime", {})
         name = f"{runtime.get('interpolation', '?')}, lead {runtime.get('lead', '?')}"
+        if runtime.get("interpolation") != "hold":
+            name += f", ω {runtime.get('velocity_reference', 'slope')}"  # slope before it existed
         rows = json.loads((d / "results.json").read_text())
         for method in sorted({r["method"] for r in rows}, reverse=True):
             for label in sorted({r["f_label"] for r in rows}):
