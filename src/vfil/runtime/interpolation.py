@@ -14,13 +14,17 @@ P_j the predicted leader (θ, τ) of output j and k_j the control step of model 
   compute (the paper-size step takes ≈ 0.2–0.4 ms; a threaded model that is not done by then is
   waited for and counted late).
 * ``predictive`` — keeps the paper's whole period to compute: from k_{j+1} to k_{j+2} it ramps
-  from E_{j−1} to E_j = P_j + (P_j − P_{j−1}), the prediction extrapolated one model period
-  ahead, so it is on time for motion at constant velocity and continuous at every model step
-  (E_0 = P_0: nothing to extrapolate from before the first output).
+  from E_{j−1} to E_j = P_j + T_m·ω̂_j (θ extrapolated one model period along the predicted
+  velocity ω̂_j × f/f0; τ as predicted), so θ is on time for motion at constant velocity and
+  continuous at every model step.
 
-The velocity reference of ``ramp`` and ``predictive`` is the slope of the commanded θ,
-Δθ/(segment length), so that position and velocity references agree (the model's predicted ω,
-in its normalized time base × f/f0, is used by ``hold`` only); τ is interpolated like θ.
+Velocity reference (``velocity_reference``). ``model`` (default): the predicted leader ω
+(normalized time × f/f0) interpolated over the same segment as θ, so that position and
+velocity refer to the same instant of the predicted trajectory. ``slope``: Δθ over the segment,
+the exact derivative of the commanded θ (with ``predictive``, E_j = 2P_j − P_{j−1} for θ and
+τ). ``slope`` differentiates the step-to-step jitter of the predictions; on the baseline
+checkpoints its velocity kicks broke every closed-loop trial (docs/runtime.md). τ is
+interpolated like θ.
 
 A lead (s) extrapolates the command along its velocity reference, θ + lead · ω: it compensates
 the follower's own tracking lag behind its reference, measured per label by replaying a known

@@ -3,9 +3,10 @@
 The follower's 4-channel controller is the same code as in teleoperation; only where its leader
 state comes from changes. :class:`ModelLeader` is Algorithm 2's time-wise denormalization: the
 model steps on the scheduler's clock, gets the follower's response with ω × f0/f and the label
-f, and its predicted leader state becomes the command at the *next* model step with ω × f/f0;
-between model steps the command is held (the paper's ``hold``), ramped or ramped predictively,
-with an optional lead (:mod:`vfil.runtime.interpolation`). It also scores the model's own
+f, and its predicted leader state is the command at the *next* model step with ω × f/f0;
+between model steps the command is held there (the paper's ``hold``), ramped to it (``ramp``,
+the default) or ramped along its extrapolation (``predictive``), with a lead
+(:mod:`vfil.runtime.interpolation`). It also scores the model's own
 prediction of the follower (outputs 0–20) against the follower measured at the next model step.
 :class:`PlaybackLeader` replays a recorded leader trajectory with its time axis scaled by f/f0 —
 what a lab would try first for variable speed.
