@@ -7,6 +7,7 @@ import json
 import sys
 import time
 from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -145,6 +146,7 @@ def resolve_checkpoint(run: str) -> Path:
 def _cmd_evaluate(args: argparse.Namespace) -> int:
     from vfil.eval.protocol import EvaluationPlan, Sources
     from vfil.eval.run import run_evaluation
+    from vfil.eval.trial import TrialConfig
     from vfil.runtime.interpolation import RuntimeConfig, parse_lead
     from vfil.teleop.collect import parse_list
 
@@ -177,8 +179,13 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         ),
         lag_cache=Path(args.lag_cache) if args.lag_cache else out / "tracking_lag.json",
     )
+    config = TrialConfig()
+    if args.eraser != config.rig.sim.scene.eraser_contact:
+        sim = config.rig.sim
+        scene = replace(sim.scene, eraser_contact=args.eraser)
+        config = replace(config, rig=replace(config.rig, sim=replace(sim, scene=scene)))
     results, elapsed = run_evaluation(
-        out, plan, sources, workers=args.workers, show_progress=not args.quiet
+        out, plan, sources, config, workers=args.workers, show_progress=not args.quiet
     )
     print((out / "table.md").read_text())
     print(f"{len(results)} trials in {elapsed:.1f} s; results in {out / 'results.json'}")
@@ -186,6 +193,39 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 
 
 _DEFAULT_METHODS = "vfil,cfil,playback"
+
+
+def _cmd_eraser_contact(args: argparse.Namespace) -> int:
+    from vfil.atomic import write_json_atomically
+    from vfil.eval.contact_figure import contact_comparison, plot_contact_comparison
+
+    data = Path(args.data)
+    if not (data / "dataset.json").is_file():
+        raise FileNotFoundError(f"{data}: no dataset here (expected dataset.json)")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    runs = contact_comparison(data, args.height_cm / 100, args.label, seed=args.seed)
+    png = plot_contact_comparison(runs, out / "eraser_contact.png")
+    summary = {
+        "command": f"vfil eraser-contact --data {data} --height-cm {args.height_cm:g} "
+        f"--label {args.label:g} --seed {args.seed} --out {out}",
+        "runs": [
+            {
+                "eraser_contact": r.eraser_contact,
+                "success": r.result.success,
+                "reason": r.result.reason,
+                "grasp_time_s": r.result.grasp_time_s,
+                "achieved_frequency_hz": r.result.achieved_frequency_hz,
+                **{k: round(v, 4) for k, v in r.stats.items()},
+            }
+            for r in runs
+        ],
+    }
+    write_json_atomically(out / "eraser_contact.json", summary)
+    for r in summary["runs"]:
+        print(json.dumps(r))
+    print(f"figure: {png}")
+    return 0
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
@@ -345,8 +385,29 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="JSON cache of measured tracking lags (default OUT/tracking_lag.json)",
     )
+    ev.add_argument(
+        "--eraser",
+        choices=("felt", "box"),
+        default="felt",
+        help="eraser contact model: the compliant felt pad (default) or the earlier rigid box "
+        "(docs/task.md)",
+    )
     ev.add_argument("--quiet", action="store_true", help="no progress bar")
     ev.set_defaults(func=_cmd_evaluate)
+
+    ec = sub.add_parser(
+        "eraser-contact",
+        help="play one demonstration back with the rigid-box and the felt eraser; draw both",
+        description="Replays the 0.6 Hz demonstration at the board height, time-scaled to the "
+        "label, once with the eraser as one rigid box and once as the compliant felt pad, and "
+        "writes eraser_contact.png (normal force, tilt, contact state) and eraser_contact.json.",
+    )
+    ec.add_argument("--data", required=True, help="demonstration dataset (from `vfil collect`)")
+    ec.add_argument("--out", required=True, help="output directory")
+    ec.add_argument("--height-cm", type=_positive_float, default=10.0, help="default 10")
+    ec.add_argument("--label", type=_positive_float, default=1.4, help="Hz (default 1.4)")
+    ec.add_argument("--seed", type=int, default=0, help="trial variation seed (default 0)")
+    ec.set_defaults(func=_cmd_eraser_contact)
 
     from vfil.train.commands import add_train_parser, add_validate_parser
 
