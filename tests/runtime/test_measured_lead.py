@@ -1,0 +1,38 @@
+"""The follower's tracking lag measured on the trials' rig by replaying a demonstration."""
+
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+
+import vfil.eval.latency as latency
+from vfil.eval.latency import follower_tracking_lag
+from vfil.runtime.latency import LagCache
+from vfil.teleop.collect import CollectionPlan, collect_to_directory
+from vfil.teleop.demonstration import CollectionConfig
+
+
+@pytest.fixture(scope="module")
+def demos(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("demos")
+    config = CollectionConfig()
+    short = replace(config, operator=replace(config.operator, trial_s=18.0))
+    plan = CollectionPlan(frequencies_hz=(0.6,), heights_m=(0.10,), repeats=1, seed=2)
+    collect_to_directory(out, plan, short, workers=1, show_progress=False)
+    return out
+
+
+def test_lag_is_measured_per_label_and_cached(demos, tmp_path, monkeypatch):
+    cache = LagCache(tmp_path / "lag.json")
+    slow = follower_tracking_lag(demos, 0.10, 0.6, cache=cache)
+    fast = follower_tracking_lag(demos, 0.10, 1.4, cache=cache)
+    assert slow["key"] != fast["key"]
+    assert abs(slow["lag_s"]) < 0.01 and 0 < fast["lag_s"] < 0.03
+    assert fast["lag_s"] > slow["lag_s"] + 0.002  # faster motion, the same servo: more lag
+    assert 0 in fast["joints"]  # j1 carries the wiping
+
+    def no_rig(*args, **kwargs):
+        raise AssertionError("a cached lag was measured again")
+
+    monkeypatch.setattr(latency, "Rig", no_rig)
+    assert follower_tracking_lag(demos, 0.10, 1.4, cache=cache)["lag_s"] == fast["lag_s"]
