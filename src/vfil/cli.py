@@ -151,6 +151,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     from vfil.eval.protocol import EvaluationPlan, Sources
     from vfil.eval.run import run_evaluation
     from vfil.eval.trial import TrialConfig
+    from vfil.runtime.interpolation import RuntimeConfig, parse_lead
     from vfil.teleop.collect import parse_list
 
     methods = tuple(m.strip() for m in args.methods.split(",") if m.strip())
@@ -169,13 +170,19 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         trials=args.trials,
         seed=args.seed,
     )
+    out = Path(args.out)
     sources = Sources(
         vfil_checkpoint=resolve_checkpoint(args.vfil) if args.vfil else None,
         cfil_checkpoint=resolve_checkpoint(args.cfil) if args.cfil else None,
         dataset=Path(args.data) if args.data else None,
         threaded_model=args.threaded,
+        runtime=RuntimeConfig(
+            interpolation=args.interpolation,
+            lead=parse_lead(args.lead),
+            velocity_reference=args.velocity_reference,
+        ),
+        lag_cache=Path(args.lag_cache) if args.lag_cache else out / "tracking_lag.json",
     )
-    out = Path(args.out)
     config = TrialConfig()
     if args.eraser != config.rig.sim.scene.eraser_contact:
         sim = config.rig.sim
@@ -400,6 +407,41 @@ def build_parser() -> argparse.ArgumentParser:
         "--threaded",
         action="store_true",
         help="run the model on its own thread, as the real-time runtime does",
+    )
+    from vfil.runtime.interpolation import (
+        DEFAULT_INTERPOLATION,
+        DEFAULT_VELOCITY_REFERENCE,
+        INTERPOLATIONS,
+        VELOCITY_REFERENCES,
+    )
+
+    ev.add_argument(
+        "--interpolation",
+        default=DEFAULT_INTERPOLATION,
+        choices=INTERPOLATIONS,
+        help="how the command moves between model steps: hold (the paper), ramp (to each "
+        "prediction at its model step), predictive (ramp to the prediction extrapolated one "
+        f"model period) (default {DEFAULT_INTERPOLATION})",
+    )
+    ev.add_argument(
+        "--lead",
+        default="measured",
+        help="command lead: 'measured' (the follower's tracking lag at each label, measured "
+        "by replaying the 0.6 Hz demonstration of --data; cached), 'none', or a time such as "
+        "5ms (default measured)",
+    )
+    ev.add_argument(
+        "--velocity-reference",
+        default=DEFAULT_VELOCITY_REFERENCE,
+        choices=VELOCITY_REFERENCES,
+        help="ω handed to the 4-channel law by ramp/predictive: model (the predicted leader ω "
+        "× f/f0, interpolated like θ) or slope (Δθ over the segment) "
+        f"(default {DEFAULT_VELOCITY_REFERENCE})",
+    )
+    ev.add_argument(
+        "--lag-cache",
+        default=None,
+        help="JSON cache of measured tracking lags (default OUT/tracking_lag.json)",
     )
     ev.add_argument(
         "--eraser",

@@ -182,7 +182,10 @@ def reproduce(config: ReproduceConfig) -> Path:
                 walls[f"select {key}"] = time.perf_counter() - t
         t = time.perf_counter()
         sources = Sources(
-            vfil_checkpoint=chosen["vfil"], cfil_checkpoint=chosen["cfil"], dataset=demos
+            vfil_checkpoint=chosen["vfil"],
+            cfil_checkpoint=chosen["cfil"],
+            dataset=demos,
+            lag_cache=out / "eval" / "tracking_lag.json",
         )
         plan = evaluation_plan
         if multi and seed != seeds[0]:  # playback does not depend on the training seed
@@ -306,6 +309,20 @@ def _criterion_line(trial: TrialConfig) -> str:
     )
 
 
+def _runtime_line(settings: Path) -> str:
+    """Interpolation, lead setting and the measured leads, from an evaluation's settings."""
+    try:
+        sources = json.loads(settings.read_text())["sources"]
+    except (OSError, ValueError, KeyError):
+        return "not recorded"
+    runtime = sources.get("runtime", {})
+    leads = sources.get("leads_s") or []
+    measured = ", ".join(f"{h * 100:g} cm {f:g} Hz: {lead * 1e3:+.1f} ms" for h, f, lead in leads)
+    return f"interpolation `{runtime.get('interpolation')}`, lead `{runtime.get('lead')}`" + (
+        f" (measured tracking lags: {measured})" if measured else ""
+    )
+
+
 def _validation_lines(report: object) -> list[str]:
     summary = getattr(report, "summary", None)
     text = summary() if callable(summary) else str(report)
@@ -405,6 +422,7 @@ def write_report(
         f"- preset: `{config.preset}`; base seed: {config.seed} (every demonstration and trial "
         "seed is spawned from it and recorded in `demos/dataset.json`, `eval/results.json`)",
         f"- trials per cell: {plan.trials}; workers: {config.workers or os.cpu_count()}",
+        f"- runtime (Algorithm 2's delivery): {_runtime_line(out / 'eval' / 'settings.json')}",
         f"- success criterion: {_criterion_line(trial_config or TrialConfig())}",
         f"- software: {json.dumps(_versions())}",
         f"- machine: {_machine()}",

@@ -154,6 +154,7 @@ class TrialResult:
     reason: str | None = None
     wipe_time_s: float | None = None
     longest_off_s: float | None = None
+    runtime: dict[str, object] | None = None  # the model leader's diagnostics(), if any
 
     def to_dict(self) -> dict[str, object]:
         """JSON-able record."""
@@ -396,5 +397,15 @@ def run_trial(
         reason="model fault" if fault else measured["reason"],  # type: ignore[arg-type]
         wipe_time_s=measured["wipe_time_s"],  # type: ignore[arg-type]
         longest_off_s=measured["longest_off_s"],  # type: ignore[arg-type]
+        runtime=_json_safe(getattr(leader, "diagnostics", lambda: None)()),
     )
     return result, trace
+
+
+def _json_safe(value: object) -> object:
+    """NaN and inf become None, so that results.json stays valid JSON."""
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
