@@ -151,7 +151,6 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     from vfil.eval.protocol import EvaluationPlan, Sources
     from vfil.eval.run import run_evaluation
     from vfil.eval.trial import TrialConfig
-    from vfil.runtime.interpolation import RuntimeConfig, parse_lead
     from vfil.teleop.collect import parse_list
 
     methods = tuple(m.strip() for m in args.methods.split(",") if m.strip())
@@ -176,11 +175,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         cfil_checkpoint=resolve_checkpoint(args.cfil) if args.cfil else None,
         dataset=Path(args.data) if args.data else None,
         threaded_model=args.threaded,
-        runtime=RuntimeConfig(
-            interpolation=args.interpolation,
-            lead=parse_lead(args.lead),
-            velocity_reference=args.velocity_reference,
-        ),
+        runtime=_runtime_from_args(args),
         lag_cache=Path(args.lag_cache) if args.lag_cache else out / "tracking_lag.json",
     )
     config = TrialConfig()
@@ -250,7 +245,13 @@ def _cmd_select(args: argparse.Namespace) -> int:
         evaluation_seed=args.eval_seed,
     )
     result = select_checkpoint(
-        run, args.data, config, workers=args.workers, show_progress=not args.quiet
+        run,
+        args.data,
+        config,
+        runtime=_runtime_from_args(args),
+        lag_cache=Path(run) / "tracking_lag.json",
+        workers=args.workers,
+        show_progress=not args.quiet,
     )
     print("| rank | candidate | epoch | on tempo | successes | tempo error | val loss |")
     print("|---|---|---|---|---|---|---|")
@@ -298,6 +299,51 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     print(report.read_text())
     print(f"report: {report}")
     return 0
+
+
+def _add_runtime_options(parser: argparse.ArgumentParser) -> None:
+    """--interpolation, --lead and --velocity-reference: how the runtime delivers the model."""
+    from vfil.runtime.interpolation import (
+        DEFAULT_INTERPOLATION,
+        DEFAULT_VELOCITY_REFERENCE,
+        INTERPOLATIONS,
+        VELOCITY_REFERENCES,
+    )
+
+    parser.add_argument(
+        "--interpolation",
+        default=DEFAULT_INTERPOLATION,
+        choices=INTERPOLATIONS,
+        help="how the command moves between model steps: hold (the paper), ramp (to each "
+        "prediction at its model step), predictive (ramp to the prediction extrapolated one "
+        f"model period) (default {DEFAULT_INTERPOLATION})",
+    )
+    parser.add_argument(
+        "--lead",
+        default="measured",
+        help="command lead: 'measured' (the follower's tracking lag at each label, measured "
+        "by replaying the 0.6 Hz demonstration of --data; cached), 'none', or a time such as "
+        "5ms (default measured)",
+    )
+    parser.add_argument(
+        "--velocity-reference",
+        default=DEFAULT_VELOCITY_REFERENCE,
+        choices=VELOCITY_REFERENCES,
+        help="ω handed to the 4-channel law by ramp/predictive: model (the predicted leader ω "
+        "× f/f0, interpolated like θ) or slope (Δθ over the segment) "
+        f"(default {DEFAULT_VELOCITY_REFERENCE})",
+    )
+
+
+def _runtime_from_args(args: argparse.Namespace):  # -> RuntimeConfig
+    """The runtime settings of --interpolation, --lead and --velocity-reference."""
+    from vfil.runtime.interpolation import RuntimeConfig, parse_lead
+
+    return RuntimeConfig(
+        interpolation=args.interpolation,
+        lead=parse_lead(args.lead),
+        velocity_reference=args.velocity_reference,
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -408,36 +454,7 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="run the model on its own thread, as the real-time runtime does",
     )
-    from vfil.runtime.interpolation import (
-        DEFAULT_INTERPOLATION,
-        DEFAULT_VELOCITY_REFERENCE,
-        INTERPOLATIONS,
-        VELOCITY_REFERENCES,
-    )
-
-    ev.add_argument(
-        "--interpolation",
-        default=DEFAULT_INTERPOLATION,
-        choices=INTERPOLATIONS,
-        help="how the command moves between model steps: hold (the paper), ramp (to each "
-        "prediction at its model step), predictive (ramp to the prediction extrapolated one "
-        f"model period) (default {DEFAULT_INTERPOLATION})",
-    )
-    ev.add_argument(
-        "--lead",
-        default="measured",
-        help="command lead: 'measured' (the follower's tracking lag at each label, measured "
-        "by replaying the 0.6 Hz demonstration of --data; cached), 'none', or a time such as "
-        "5ms (default measured)",
-    )
-    ev.add_argument(
-        "--velocity-reference",
-        default=DEFAULT_VELOCITY_REFERENCE,
-        choices=VELOCITY_REFERENCES,
-        help="ω handed to the 4-channel law by ramp/predictive: model (the predicted leader ω "
-        "× f/f0, interpolated like θ) or slope (Δθ over the segment) "
-        f"(default {DEFAULT_VELOCITY_REFERENCE})",
-    )
+    _add_runtime_options(ev)
     ev.add_argument(
         "--lag-cache",
         default=None,
@@ -516,6 +533,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sel.add_argument("--workers", type=_workers, default=None, help="processes (default: cores)")
     sel.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_runtime_options(sel)
     sel.set_defaults(func=_cmd_select)
 
     rep = sub.add_parser(

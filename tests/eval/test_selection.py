@@ -136,7 +136,7 @@ def test_ties_go_to_the_lower_validation_loss_in_a_real_closed_loop_probe(
 ) -> None:
     data, run = trained
     argv = ["select", str(run), "--data", str(data), "--labels", "0.6", "--heights-cm", "10"]
-    argv += ["--trials", "1", "--duration", "3", "--workers", "1", "--quiet"]
+    argv += ["--trials", "1", "--duration", "3", "--workers", "1", "--lead", "none", "--quiet"]
     assert main(argv) == 0
     out = capsys.readouterr().out
     assert "| rank | candidate |" in out and "selected snapshots/epoch_" in out

@@ -175,6 +175,7 @@ def reproduce(config: ReproduceConfig) -> Path:
                     demos,
                     _selection_config(config, evaluation_plan),
                     trial_config=trial_config,
+                    lag_cache=out / "eval" / "tracking_lag.json",
                     workers=config.workers,
                     show_progress=config.show_progress,
                 )

@@ -32,6 +32,7 @@ from vfil.atomic import write_json_atomically
 from vfil.eval.protocol import EvaluationPlan, Sources, evaluate
 from vfil.eval.trial import TrialConfig, TrialResult
 from vfil.model import CheckpointError, load_checkpoint, save_checkpoint
+from vfil.runtime.interpolation import RuntimeConfig
 from vfil.train import read_run_info
 from vfil.train.storage import dataset_digest, open_training_dataset
 from vfil.train.trainer import BEST_DIR, SNAPSHOTS_DIR, snapshot_dirs
@@ -249,6 +250,8 @@ def select_checkpoint(
     config: SelectionConfig | None = None,
     *,
     trial_config: TrialConfig | None = None,
+    runtime: RuntimeConfig | None = None,
+    lag_cache: Path | None = None,
     workers: int | None = None,
     show_progress: bool = True,
 ) -> SelectionResult:
@@ -298,10 +301,12 @@ def select_checkpoint(
                 if bar is not None:
                     bar.update(1)
 
-            sources = (
-                Sources(vfil_checkpoint=cand.path)
-                if info.method == "vfil"
-                else Sources(cfil_checkpoint=cand.path)
+            # The probe runs the runtime the evaluation runs (interpolation, measured lead).
+            sources = Sources(
+                **{f"{info.method}_checkpoint": cand.path},
+                dataset=Path(data_dir),
+                runtime=runtime or RuntimeConfig(),
+                lag_cache=lag_cache,
             )
             t = time.perf_counter()
             results = evaluate(plan, sources, trial, workers=workers, progress=tick)
