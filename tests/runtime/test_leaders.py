@@ -143,3 +143,31 @@ def test_playback_scales_time_and_velocity():
     np.testing.assert_allclose(late.theta, np.sin(2 * np.pi * 0.6 * 24.0), atol=2e-3)
     with pytest.raises(ValueError, match="loop_s"):
         PlaybackLeader(theta, omega, tau, 500.0, 1.0, loop_s=(5.0, 50.0))
+
+
+@pytest.mark.parametrize(("method", "f_hz"), [("vfil", 0.2), ("vfil", 1.4), ("cfil", 0.6)])
+def test_averaged_observations_are_the_means_since_the_last_model_step(method, f_hz):
+    model = Recording()
+    leader = ModelLeader(model, method, f_hz, interpolation="ramp", average_observations=True)
+    leader.start(follower(0))
+    for k in range(2000):
+        leader.command(k, follower(k))
+    steps = leader.model_step_control_steps
+    scale = 0.6 / f_hz if method == "vfil" else 1.0
+    for j in range(1, len(steps)):
+        window = [follower(k) for k in range(steps[j - 1] + 1, steps[j] + 1)]
+        x = model.inputs[j]
+        np.testing.assert_allclose(x[0:7], follower(steps[j]).theta)  # θ is sampled
+        np.testing.assert_allclose(x[7:14], scale * np.mean([s.omega for s in window], axis=0))
+        np.testing.assert_allclose(x[14:21], np.mean([s.tau for s in window], axis=0))
+    np.testing.assert_allclose(model.inputs[0][7:14], scale * follower(0).omega)
+
+
+def test_without_averaging_the_model_sees_the_sampled_state():
+    model = Recording()
+    leader = ModelLeader(model, "vfil", 1.0, interpolation="ramp")
+    leader.start(follower(0))
+    for k in range(500):
+        leader.command(k, follower(k))
+    k = leader.model_step_control_steps[3]
+    np.testing.assert_allclose(model.inputs[3][7:14], 0.6 * follower(k).omega)

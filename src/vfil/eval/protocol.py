@@ -227,6 +227,7 @@ def make_leader(
         interpolation=sources.runtime.interpolation,
         lead_s=lead,
         velocity_reference=sources.runtime.velocity_reference,
+        average_observations=bool(norm.get("average_observations", False)),
     )
 
 

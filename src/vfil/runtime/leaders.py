@@ -86,6 +86,9 @@ class ModelLeader:
     interpolation: str = DEFAULT_INTERPOLATION
     lead_s: float = 0.0
     velocity_reference: str = DEFAULT_VELOCITY_REFERENCE
+    average_observations: bool = False
+    """Feed the model the follower's ω and τ averaged over the control steps since its last
+    step (one model period), as the training data were (``NormalizationConfig``)."""
     model_step_control_steps: list[int] = field(default_factory=list, init=False)
     late_model_steps: int = field(default=0, init=False)
 
@@ -147,6 +150,8 @@ class ModelLeader:
         self._predictions = 0
         self._error_sq = np.zeros(3)
         self._errors = 0
+        self._observed = np.zeros(2 * N_JOINTS)  # Σ follower [ω | τ] since the last model step
+        self._observed_count = 0
 
     @property
     def model_period_s(self) -> float:
@@ -176,6 +181,8 @@ class ModelLeader:
         self._predictions = 0
         self._error_sq[:] = 0.0
         self._errors = 0
+        self._observed[:] = 0.0
+        self._observed_count = 0
         if self.threaded and self._executor is None:
             self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="vfil-model")
 
@@ -183,8 +190,16 @@ class ModelLeader:
         """Model input: follower θ, ω × f0/f, τ and the label f (22,)."""
         x = self._input
         x[0:7] = follower.theta
-        np.multiply(follower.omega, self.velocity_to_model, out=x[7:14])
-        x[14:21] = follower.tau
+        if self.average_observations and self._observed_count:
+            # The period's mean (this step included): the decimation the training data had.
+            scale = 1.0 / self._observed_count
+            np.multiply(self._observed[:7], scale * self.velocity_to_model, out=x[7:14])
+            np.multiply(self._observed[7:], scale, out=x[14:21])
+            self._observed[:] = 0.0
+            self._observed_count = 0
+        else:
+            np.multiply(follower.omega, self.velocity_to_model, out=x[7:14])
+            x[14:21] = follower.tau
         x[21] = self.frequency_hz
         return x.copy()
 
@@ -302,6 +317,11 @@ class ModelLeader:
         ``hold`` returns a state that stays valid; ``ramp`` and ``predictive`` return views of
         one buffer, valid until the next call (copy what you keep).
         """
+        if self.average_observations:
+            observed = self._observed
+            np.add(observed[:7], follower.omega, out=observed[:7])
+            np.add(observed[7:], follower.tau, out=observed[7:])
+            self._observed_count += 1
         event = self.scheduler.tick_event()
         if event is None and control_step != self._collect_at and not self._hold_mode:
             # Between model steps: one step further along the segment (exact at its ends,
