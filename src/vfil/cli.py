@@ -194,6 +194,75 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 _DEFAULT_METHODS = "vfil,cfil,playback"
 
 
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from vfil.atomic import write_json_atomically, write_text_atomically
+    from vfil.eval.protocol import EvaluationPlan, Sources
+    from vfil.eval.run import run_evaluation
+    from vfil.eval.sweep import (
+        following_ranges,
+        sweep_labels,
+        sweep_plot,
+        sweep_points,
+        sweep_table,
+    )
+
+    labels = sweep_labels(args.start, args.stop, args.step)
+    methods = tuple(m for m, run in (("vfil", args.vfil), ("cfil", args.cfil)) if run)
+    if not methods:
+        raise ValueError("nothing to sweep: give --vfil RUN and/or --cfil RUN")
+    out = Path(args.out)
+    plan = EvaluationPlan(
+        methods=methods,
+        heights_m=(args.height_cm / 100,),
+        labels_hz=labels,
+        trials=args.trials,
+        seed=args.seed,
+    )
+    sources = Sources(
+        vfil_checkpoint=resolve_checkpoint(args.vfil) if args.vfil else None,
+        cfil_checkpoint=resolve_checkpoint(args.cfil) if args.cfil else None,
+        dataset=Path(args.data),
+        runtime=_runtime_from_args(args),
+        lag_cache=out / "tracking_lag.json",
+    )
+    results, elapsed = run_evaluation(
+        out, plan, sources, workers=args.workers, show_progress=not args.quiet
+    )
+    points = sweep_points(results)
+    from vfil.data import open_dataset
+
+    trained = sorted({e.f_label_hz for e in open_dataset(Path(args.data))})
+    png = sweep_plot(points, out / "sweep.png", args.height_cm, trained_hz=trained)
+    table = sweep_table(points)
+    command = (
+        f"vfil sweep {'--vfil ' + args.vfil if args.vfil else ''} "
+        f"{'--cfil ' + args.cfil if args.cfil else ''} --data {args.data} --height-cm "
+        f"{args.height_cm:g} --start {args.start:g} --stop {args.stop:g} --step {args.step:g} "
+        f"--trials {args.trials} --seed {args.seed} --out {out}"
+    )
+    ranges = {m: following_ranges(points, m) for m in methods}
+    lines = [f"# Frequency sweep at {args.height_cm:g} cm", "", f"Command: `{command}`", ""]
+    for m, spans in ranges.items():
+        text = ", ".join(f"{lo:g}–{hi:g} Hz" for lo, hi in spans) or "nowhere"
+        lines.append(f"- {m}: every successful trial within ±5 % of the command at {text}")
+    lines += ["", table]
+    write_text_atomically(out / "sweep.md", "\n".join(lines) + "\n")
+    write_json_atomically(
+        out / "sweep.json",
+        {
+            "command": command,
+            "within_5_percent": {m: [list(r) for r in spans] for m, spans in ranges.items()},
+            "points": [
+                {**p.__dict__, "mean_error": p.mean_error, "within_band": p.within_band}
+                for p in points
+            ],
+        },
+    )
+    print("\n".join(lines))
+    print(f"{len(results)} trials in {elapsed:.1f} s; figure {png}")
+    return 0
+
+
 def _cmd_eraser_contact(args: argparse.Namespace) -> int:
     from vfil.atomic import write_json_atomically
     from vfil.eval.contact_figure import contact_comparison, plot_contact_comparison
@@ -469,6 +538,28 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ev.add_argument("--quiet", action="store_true", help="no progress bar")
     ev.set_defaults(func=_cmd_evaluate)
+
+    sw = sub.add_parser(
+        "sweep",
+        help="achieved against commanded frequency over a dense range (default 0.1–2.0 Hz)",
+        description="Runs the protocol's trials at one board height over a dense grid of "
+        "commanded frequencies and writes sweep.png (achieved against commanded, the range "
+        "within ±5 % shaded), sweep.md, sweep.json and the evaluation's results.json.",
+    )
+    sw.add_argument("--vfil", default=None, help="VFIL training run (RUN, RUN/best, RUN/selected)")
+    sw.add_argument("--cfil", default=None, help="CFIL training run")
+    sw.add_argument("--data", required=True, help="demonstration dataset (for the measured lead)")
+    sw.add_argument("--out", required=True, help="output directory")
+    sw.add_argument("--height-cm", type=_positive_float, default=15.0, help="default 15")
+    sw.add_argument("--start", type=_positive_float, default=0.1, help="Hz (default 0.1)")
+    sw.add_argument("--stop", type=_positive_float, default=2.0, help="Hz (default 2.0)")
+    sw.add_argument("--step", type=_positive_float, default=0.1, help="Hz (default 0.1)")
+    sw.add_argument("--trials", type=int, default=2, help="trials per frequency (default 2)")
+    sw.add_argument("--seed", type=int, default=0, help="base seed of the trial variation")
+    sw.add_argument("--workers", type=_workers, default=None, help="processes (default: cores)")
+    sw.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_runtime_options(sw)
+    sw.set_defaults(func=_cmd_sweep)
 
     ec = sub.add_parser(
         "eraser-contact",

@@ -76,3 +76,23 @@ def test_tables_plots_and_report(smoke_run):
         "success criterion: contact lost when the normal force is below",
     ):
         assert needle in report
+
+
+def test_sweep_command_writes_figure_table_and_ranges(smoke_run, tmp_path, capsys):
+    out = tmp_path / "sweep"
+    argv = ["sweep", "--vfil", str(smoke_run / "runs" / "vfil"), "--data", str(smoke_run / "demos")]
+    argv += ["--start", "0.5", "--stop", "0.7", "--step", "0.2", "--trials", "1"]
+    argv += ["--lead", "none", "--workers", "2", "--quiet", "--out", str(out)]
+    assert main(argv) == 0
+    doc = json.loads((out / "sweep.json").read_text())
+    assert [p["f_label_hz"] for p in doc["points"]] == [0.5, 0.7]
+    assert "vfil" in doc["within_5_percent"]
+    assert (out / "sweep.png").read_bytes()[:4] == b"\x89PNG"
+    assert "# Frequency sweep at 15 cm" in (out / "sweep.md").read_text()
+
+
+def test_sweep_refuses_an_empty_grid(smoke_run, tmp_path, capsys):
+    argv = ["sweep", "--vfil", str(smoke_run / "runs" / "vfil"), "--data", str(smoke_run / "demos")]
+    argv += ["--start", "1.0", "--stop", "0.5", "--out", str(tmp_path / "s")]
+    assert main(argv) == 2
+    assert "start <= stop" in capsys.readouterr().err
