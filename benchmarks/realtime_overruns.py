@@ -42,15 +42,23 @@ def main() -> None:
         f"load {os.getloadavg()[0]:.2f}; {args.preset} model, {args.frequency:g} Hz, "
         f"{args.seconds:g} s per mode"
     )
-    print(f"{'mode':<12}{'steps':>8}{'overruns':>10}{'late model':>12}{'worst ms':>10}")
-    for mode in INTERPOLATIONS:
+    print(
+        f"{'mode':<18}{'steps':>8}{'overruns':>10}{'late model':>12}{'deferred':>10}"
+        f"{'worst ms':>10}"
+    )
+    variants = [(mode, True) for mode in INTERPOLATIONS] + [("ramp", False)]
+    for mode, wait in variants:
         rig = Rig(trial_rig_config(TrialSpec("vfil", 0.10, 0.6, 0, 1), TrialConfig()))
-        leader = ModelLeader(policy, "vfil", args.frequency, threaded=True, interpolation=mode)
+        leader = ModelLeader(
+            policy, "vfil", args.frequency, threaded=True, interpolation=mode, wait_for_model=wait
+        )
         loop = AutonomousLoop(rig.sim, rig.follower_controller(), leader)
         stats = loop.run(round(args.seconds / rig.sim.control_period_s), realtime=True)
+        name = mode if wait else f"{mode} (no wait)"
         print(
-            f"{mode:<12}{stats.control_steps:>8d}{stats.overruns - leader.late_model_steps:>10d}"
-            f"{leader.late_model_steps:>12d}{stats.worst_step_s * 1e3:>10.2f}"
+            f"{name:<18}{stats.control_steps:>8d}{stats.overruns - leader.late_model_steps:>10d}"
+            f"{leader.late_model_steps:>12d}{leader.deferred_model_steps:>10d}"
+            f"{stats.worst_step_s * 1e3:>10.2f}"
         )
 
 

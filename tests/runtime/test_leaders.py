@@ -171,3 +171,50 @@ def test_without_averaging_the_model_sees_the_sampled_state():
         leader.command(k, follower(k))
     k = leader.model_step_control_steps[3]
     np.testing.assert_allclose(model.inputs[3][7:14], 0.6 * follower(k).omega)
+
+
+class Gated:
+    """A model whose step waits until the test opens its gate: a model that is late on cue."""
+
+    def __init__(self) -> None:
+        import threading
+
+        self.inner = Recording()
+        self.gate = threading.Event()
+
+    def reset(self) -> None:
+        self.inner.reset()
+
+    def step(self, x: np.ndarray) -> np.ndarray:
+        assert self.gate.wait(timeout=10)
+        return self.inner.step(x)
+
+
+def test_ramp_without_waiting_holds_while_the_model_is_late_then_joins_its_ramp():
+    import time
+
+    model = Gated()
+    leader = ModelLeader(
+        model, "vfil", 1.0, threaded=True, interpolation="ramp", wait_for_model=False
+    )
+    start = follower(0)
+    leader.start(start)
+    try:
+        first = leader.command(0, start).theta.copy()  # model step 0: input sent
+        held = leader.command(1, start).theta.copy()  # output 0 not there yet: hold
+        assert leader.deferred_model_steps == 1 and leader.late_model_steps == 0
+        np.testing.assert_array_equal(held, first)
+        model.gate.set()
+        deadline = time.monotonic() + 10
+        while not leader._pending.done() and time.monotonic() < deadline:
+            time.sleep(0.001)
+        steps = leader.scheduler.next_step_control_step
+        joined = leader.command(2, start).theta.copy()
+        target = model.inner.outputs[0][21:28]
+        np.testing.assert_allclose(joined, first + (target - first) * 2 / steps)
+        for k in range(3, steps):
+            leader.command(k, start)
+        np.testing.assert_allclose(leader.command(steps, start).theta, target)  # on time
+        assert leader.late_model_steps == 0
+    finally:
+        leader.close()

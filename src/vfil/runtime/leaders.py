@@ -86,11 +86,17 @@ class ModelLeader:
     interpolation: str = DEFAULT_INTERPOLATION
     lead_s: float = 0.0
     velocity_reference: str = DEFAULT_VELOCITY_REFERENCE
+    wait_for_model: bool = True
+    """``ramp`` on a model thread: True waits for output j at control step k_j + 1 (the same
+    commands whatever the timing); False holds P_{j-1} for as many control steps as the model
+    is late and joins the ramp where it then is (no overrun short of a whole model period,
+    for real-time use)."""
     average_observations: bool = False
     """Feed the model the follower's ω and τ averaged over the control steps since its last
     step (one model period), as the training data were (``NormalizationConfig``)."""
     model_step_control_steps: list[int] = field(default_factory=list, init=False)
     late_model_steps: int = field(default=0, init=False)
+    deferred_model_steps: int = field(default=0, init=False)
 
     def __post_init__(self) -> None:
         if self.method not in ("vfil", "cfil"):
@@ -164,6 +170,7 @@ class ModelLeader:
         self.scheduler.reset()
         self.model_step_control_steps = []
         self.late_model_steps = 0
+        self.deferred_model_steps = 0
         self._pending = None
         self._current = _hold(follower)
         self._last_output = None
@@ -346,13 +353,26 @@ class ModelLeader:
             raise RuntimeError("start() must be called before command()")
         if self._ramp_mode:
             if control_step == self._collect_at:
-                # Output j arrived: ramp from P_{j-1} (at k_j) to P_j, due at k_{j+1}.
-                self._collect_at = -1
-                y = self._collect()
-                if y is not None:
-                    self._begin_segment(
-                        self._begin, self._segment_steps, self._predicted(y, self._prediction)
-                    )
+                pending = self._pending
+                if (
+                    not self.wait_for_model
+                    and event is None
+                    and isinstance(pending, Future)
+                    and not pending.done()
+                ):
+                    # Late on a real-time clock: hold P_{j-1} one more control step.
+                    self._collect_at = control_step + 1
+                    self.deferred_model_steps += 1
+                else:
+                    # Output j arrived: ramp from P_{j-1} (at k_j) to P_j, due at k_{j+1}.
+                    self._collect_at = -1
+                    y = self._collect()
+                    if y is not None:
+                        self._begin_segment(
+                            self._begin,
+                            self._segment_steps,
+                            self._predicted(y, self._prediction),
+                        )
             if event is not None:
                 # Reach the last prediction exactly; its successor comes next control step.
                 # Until then ω is the prediction's (or stays the previous segment's slope).
