@@ -160,6 +160,19 @@ def _as_position(position: object) -> np.ndarray:
 # --------------------------------------------------------------------------- success
 
 
+def _check_press_end(press_end_index: object, n: int) -> int:
+    """A valid index of the first judged sample of an n-sample record."""
+    if isinstance(press_end_index, bool) or not isinstance(press_end_index, numbers.Integral):
+        raise TypeError(f"press_end_index must be an integer, got {type(press_end_index).__name__}")
+    start = int(press_end_index)
+    if not 0 <= start < n:
+        raise ValueError(
+            f"press_end_index must be in [0, {n - 1}] (a sample after the press is needed), "
+            f"got {start}"
+        )
+    return start
+
+
 def _false_runs(flags: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Start indices and lengths of the runs of False in a bool array."""
     lost = np.concatenate(([0], (~flags).astype(np.int8), [0]))
@@ -183,15 +196,7 @@ def wiping_success(
     """
     flags = _as_contact(contact)
     rate = _check_rate(sample_rate_hz)
-    if isinstance(press_end_index, bool) or not isinstance(press_end_index, numbers.Integral):
-        raise TypeError(f"press_end_index must be an integer, got {type(press_end_index).__name__}")
-    start = int(press_end_index)
-    if not 0 <= start < flags.size:
-        raise ValueError(
-            f"press_end_index must be in [0, {flags.size - 1}] (a sample after the press is "
-            "needed), "
-            f"got {start}"
-        )
+    start = _check_press_end(press_end_index, flags.size)
     if isinstance(debounce_s, bool) or not isinstance(debounce_s, numbers.Real):
         raise TypeError(f"debounce_s must be a real number, got {type(debounce_s).__name__}")
     if not 0.0 <= float(debounce_s) <= MAX_DEBOUNCE_S:
@@ -265,11 +270,7 @@ def contact_kept(
     off-board samples whose duration ``n / sample_rate_hz`` exceeds ``window_s`` (s)."""
     off = _as_contact(off_board)
     rate = _check_rate(sample_rate_hz)
-    if isinstance(press_end_index, bool) or not isinstance(press_end_index, numbers.Integral):
-        raise TypeError(f"press_end_index must be an integer, got {type(press_end_index).__name__}")
-    start = int(press_end_index)
-    if not 0 <= start < off.size:
-        raise ValueError(f"press_end_index must be in [0, {off.size - 1}], got {start}")
+    start = _check_press_end(press_end_index, off.size)
     judged = off[start:]
     starts, lengths = _false_runs(~judged)
     losses = lengths / rate > window_s + 1e-12
