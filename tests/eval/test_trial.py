@@ -27,6 +27,7 @@ def synthetic_trace(
     f_hz=1.0,
     f_label_hz=None,
     duration_s=20.0,
+    grasp_offset_m=0.0,
 ) -> TrialTrace:
     """A trace that wipes at ``f_hz`` from ``grasp_at_s``; the force drops to 0 for ``off_s``
     from ``off_at_s``, or the felt lifts 3 mm for ``off_s`` from ``lift_at_s``."""
@@ -56,6 +57,8 @@ def synthetic_trace(
         normal_force_n=force,
         felt_gap_m=gap,
         tilt_rad=np.zeros_like(t),
+        palm_on_handle_m=hand - handle - np.array([0.0, grasp_offset_m, 0.0]),
+        handle_half_size_m=(0.007, 0.025),
         f_label_hz=f_hz if f_label_hz is None else f_label_hz,
         duration_s=duration_s,
     )
@@ -117,6 +120,13 @@ def test_an_off_tempo_wipe_is_a_success_but_not_on_tempo():
     assert slow["reason"] == "off tempo"
     near = measure(synthetic_trace(f_hz=0.95, f_label_hz=1.0), TrialConfig())
     assert near["success"] and near["on_tempo"] and near["reason"] is None
+
+
+@pytest.mark.parametrize(("offset_m", "grasped"), [(0.019, True), (-0.028, True), (0.035, False)])
+def test_a_grasp_anywhere_along_the_handle_counts(offset_m, grasped):
+    m = measure(synthetic_trace(grasp_offset_m=offset_m), TrialConfig())
+    assert m["grasped"] is grasped
+    assert m["reason"] == (None if grasped else "never grasped")
 
 
 def test_no_grasp_and_no_wiping_are_caught():

@@ -9,13 +9,15 @@ anyone can recompute both.
 Success. The paper: a trial fails if the eraser loses contact with the board at any time after
 the pressing phase. An autonomous run has no phase labels, so the pressing phase is taken to end
 at the grasp: the first moment the follower's gripper is closed (angle below
-``grasp_angle_rad``) with its palm on the handle (within ``grasp_distance_m`` of the handle's
-top). Contact is judged by :class:`~vfil.tasks.measures.ContactCriterion` (force or lift over a
-visible window, not a single simulator contact gap). A run also fails when it grasps too late to
-wipe for ``required_wipe_s`` (a wipe of its own kind, not a loss of contact), or never wipes (the
-*eraser* carried back and forth, at least two strokes of ``min_stroke_m``). Beyond the paper, a
-success is *on tempo* when its achieved frequency is within ``tempo_tolerance`` of the label.
-Every trial that is not an on-tempo success carries one reason (:data:`FAILURE_REASONS`).
+``grasp_angle_rad``) with its palm on the handle: over the handle's top face (within
+``grasp_margin_m`` of its edges, anywhere along its length) and within ``grasp_distance_m`` of
+it in height. Contact is judged by :class:`~vfil.tasks.measures.ContactCriterion` (force or
+lift over a visible window, not a single simulator contact gap). A run also fails when it
+grasps too late to wipe for ``required_wipe_s`` (a failure of its own kind, not a loss of
+contact), or never wipes (the *eraser* carried back and forth, at least two strokes of
+``min_stroke_m``). Beyond the paper, a success is *on tempo* when its achieved frequency is
+within ``tempo_tolerance`` of the label. Every trial that is not an on-tempo success carries
+one reason (:data:`FAILURE_REASONS`).
 """
 
 from __future__ import annotations
@@ -47,8 +49,9 @@ TrialMethod = Literal["vfil", "cfil", "playback"]
 METHODS: tuple[str, ...] = ("vfil", "cfil", "playback")
 WIPING_AXIS = 1
 TRACE_RATE_HZ = 100.0
-TRACE_FORMAT = 2
-"""Version of the trace file layout (2: normal force, felt gap, tilt and the label added)."""
+TRACE_FORMAT = 3
+"""Version of the trace file layout (2: normal force, felt gap, tilt and the label added;
+3: the palm in the handle's frame, for the grasp test)."""
 FAILURE_REASONS: tuple[str, ...] = (
     "model fault",
     "never grasped",
@@ -95,6 +98,7 @@ class TrialConfig:
     board_height_jitter_m: float = 0.002
     grasp_angle_rad: float = 0.15
     grasp_distance_m: float = 0.012
+    grasp_margin_m: float = 0.005
     wipe_settle_s: float = 1.0
     min_stroke_m: float = 0.01
     contact: ContactCriterion = field(default_factory=ContactCriterion)
@@ -126,6 +130,7 @@ class TrialConfig:
             "tempo_tolerance": self.tempo_tolerance,
             "grasp_angle_rad": self.grasp_angle_rad,
             "grasp_distance_m": self.grasp_distance_m,
+            "grasp_margin_m": self.grasp_margin_m,
             "min_stroke_m": self.min_stroke_m,
         }
 
@@ -175,6 +180,8 @@ class TrialTrace:
     normal_force_n: np.ndarray  # (n,) eraser–board normal force at the control rate (N)
     felt_gap_m: np.ndarray  # (n,) the felt's lowest corner above the board at the control rate (m)
     tilt_rad: np.ndarray  # (m,) the eraser's tilt from vertical at TRACE_RATE_HZ (rad)
+    palm_on_handle_m: np.ndarray  # (m, 3) the palm from the handle's top centre, eraser frame (m)
+    handle_half_size_m: tuple[float, float]  # half the handle's top face, across and along (m)
     f_label_hz: float
     duration_s: float
 
@@ -197,6 +204,8 @@ class TrialTrace:
                     normal_force_n=self.normal_force_n.astype(np.float32),
                     felt_gap_m=self.felt_gap_m.astype(np.float32),
                     tilt_rad=self.tilt_rad.astype(np.float32),
+                    palm_on_handle_m=self.palm_on_handle_m,
+                    handle_half_size_m=np.asarray(self.handle_half_size_m),
                     f_label_hz=np.array(self.f_label_hz),
                     duration_s=np.array(self.duration_s),
                     trace_format=np.array(TRACE_FORMAT),
@@ -229,6 +238,8 @@ class TrialTrace:
                 normal_force_n=z["normal_force_n"].astype(np.float64),
                 felt_gap_m=z["felt_gap_m"].astype(np.float64),
                 tilt_rad=z["tilt_rad"].astype(np.float64),
+                palm_on_handle_m=z["palm_on_handle_m"],
+                handle_half_size_m=tuple(float(v) for v in z["handle_half_size_m"]),
                 f_label_hz=float(z["f_label_hz"]),
                 duration_s=float(z["duration_s"]),
             )
@@ -237,10 +248,14 @@ class TrialTrace:
 def measure(trace: TrialTrace, config: TrialConfig) -> dict[str, object]:
     """Success, on-tempo success, the reason and the achieved frequency, recomputed from a trace
     (the tables and figures come from here)."""
-    near = np.linalg.norm(trace.hand_position_m - trace.handle_top_m, axis=1)
-    grasped_at = np.flatnonzero(
-        (trace.gripper_rad < config.grasp_angle_rad) & (near < config.grasp_distance_m)
+    palm = trace.palm_on_handle_m
+    half_x, half_y = trace.handle_half_size_m
+    on_handle = (
+        (np.abs(palm[:, 0]) <= half_x + config.grasp_margin_m)
+        & (np.abs(palm[:, 1]) <= half_y + config.grasp_margin_m)
+        & (np.abs(palm[:, 2]) < config.grasp_distance_m)
     )
+    grasped_at = np.flatnonzero((trace.gripper_rad < config.grasp_angle_rad) & on_handle)
     out: dict[str, object] = {
         "grasped": bool(len(grasped_at)),
         "grasp_time_s": None,
@@ -343,6 +358,7 @@ def run_trial(
     handle = np.zeros((m, 3))
     gripper = np.full(m, np.inf)
     tilt = np.zeros(m)
+    palm = np.full((m, 3), np.inf)
     gripper_index = N_CONTROLLED - 1
 
     def record(k: int, state: JointState, command: JointState) -> None:
@@ -355,6 +371,7 @@ def run_trial(
             handle[k // every] = gt.eraser_handle_top()
             gripper[k // every] = gt.joint_angles(sim.follower)[gripper_index]
             tilt[k // every] = gt.eraser_tilt_rad()
+            palm[k // every] = gt.palm_on_handle(sim.follower)
 
     stats: LoopStats = loop.run(n, on_step=record)
     times = (np.arange(m) * every + 1) * sim.control_period_s
@@ -370,6 +387,11 @@ def run_trial(
         normal_force_n=force,
         felt_gap_m=gap,
         tilt_rad=tilt,
+        palm_on_handle_m=palm,
+        handle_half_size_m=(
+            sim.config.scene.eraser_handle_size_m[0] / 2,
+            sim.config.scene.eraser_handle_size_m[1] / 2,
+        ),
         f_label_hz=spec.f_label_hz,
         duration_s=config.duration_s,
     )

@@ -492,6 +492,15 @@ class GroundTruth:
         b = s._eraser_body
         return s.data.xpos[b] + s.data.xmat[b].reshape(3, 3) @ s._handle_top_local
 
+    def palm_on_handle(self, arm: Arm) -> np.ndarray:
+        """The arm's palm (tool point) relative to the centre of the handle's top face, in the
+        eraser's own frame (x across the handle, y along it, z up) (m)."""
+        s = self._sim
+        b = s._eraser_body
+        rotation = s.data.xmat[b].reshape(3, 3)
+        tool = s.data.site_xpos[s._tool_site[s._arm_index(arm)]]
+        return rotation.T @ (tool - s.data.xpos[b]) - s._handle_top_local
+
     def board_force_by(self, arm: Arm) -> np.ndarray:
         """Total world force (N) the arm's geoms exert on the board and the eraser."""
         s = self._sim
