@@ -19,9 +19,12 @@ from __future__ import annotations
 
 import importlib.metadata
 import json
+import multiprocessing as mp
 import os
 import platform
+import sys
 import time
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -131,9 +134,43 @@ def _machine() -> str:
     return f"{cpu}, {os.cpu_count()} cores, {platform.system()} {platform.release()}"
 
 
+def _parallel_training(config: ReproduceConfig) -> bool:
+    """Train VFIL and CFIL at once when two cores are there (each run uses one thread)."""
+    return (config.workers or os.cpu_count() or 1) >= 2 and sys.platform.startswith("linux")
+
+
+def _train_one(demos: Path, run_dir: Path, method: str, seed: int, preset: str, progress: bool):
+    """One training run of the pipeline (a process-pool job): the preset at this seed."""
+    from vfil.train import TrainConfig, train
+
+    overrides = {"val_demos": 1} if preset == "smoke" else {}  # 3 demos only
+    train_config = TrainConfig.from_preset(preset, seed=seed, **overrides)
+    return train(demos, run_dir, method, train_config, progress=progress)
+
+
+def _train_both(demos: Path, out: Path, seed: int, multi: bool, config: ReproduceConfig) -> dict:
+    """VFIL and CFIL at one training seed: in two processes on a multi-core machine."""
+    dirs = {
+        m: out / "runs" / m / f"seed_{seed}" if multi else out / "runs" / m
+        for m in ("vfil", "cfil")
+    }
+    if not _parallel_training(config):
+        return {
+            m: _train_one(demos, d, m, seed, config.preset, config.show_progress)
+            for m, d in dirs.items()
+        }
+    context = mp.get_context("fork")
+    with ProcessPoolExecutor(max_workers=2, mp_context=context) as pool:
+        futures = {
+            m: pool.submit(_train_one, demos, d, m, seed, config.preset, False)
+            for m, d in dirs.items()
+        }
+        return {m: f.result() for m, f in futures.items()}
+
+
 def reproduce(config: ReproduceConfig) -> Path:
     """Runs the whole pipeline into ``config.out`` and returns the path of report.md."""
-    from vfil.train import TrainConfig, train, validate_run
+    from vfil.train import validate_run
 
     out = config.out
     out.mkdir(parents=True, exist_ok=True)
@@ -157,14 +194,17 @@ def reproduce(config: ReproduceConfig) -> Path:
     by_seed: dict[int, list[TrialResult]] = {}
     for seed in seeds:
         chosen = {}
+        t = time.perf_counter()
+        trained = _train_both(demos, out, seed, multi, config)
+        if len(trained) > 1 and _parallel_training(config):
+            walls[
+                f"train both seed {seed} (in parallel)" if multi else "train both (in parallel)"
+            ] = time.perf_counter() - t
         for method in ("vfil", "cfil"):
-            t = time.perf_counter()
             key = f"{method} seed {seed}" if multi else method
             run_dir = out / "runs" / method / f"seed_{seed}" if multi else out / "runs" / method
-            overrides = {"val_demos": 1} if config.preset == "smoke" else {}  # 3 demos only
-            train_config = TrainConfig.from_preset(config.preset, seed=seed, **overrides)
-            result = train(demos, run_dir, method, train_config, progress=config.show_progress)
-            walls[f"train {key}"] = time.perf_counter() - t
+            result = trained[method]
+            walls[f"train {key}"] = result.wall_s
             runs[key] = result
             validations[key] = validate_run(run_dir, demos)
             chosen[method] = result.best_checkpoint
