@@ -81,3 +81,16 @@ def test_missing_dataset_and_bad_demos_raise_value_errors(tmp_path: Path) -> Non
         run(["validate", str(tmp_path)])
     with pytest.raises(ValueError, match="--demos 'a,b'"):
         run(["validate", str(tmp_path), "--demos", "a,b"])
+
+
+def test_each_method_gets_its_own_recipe_of_the_preset():
+    from vfil.train.trainer import METHOD_RECIPES, TrainConfig
+
+    vfil = TrainConfig.from_preset("quick", "vfil")
+    cfil = TrainConfig.from_preset("quick", "cfil")
+    assert vfil == TrainConfig.from_preset("quick")  # VFIL keeps the preset
+    assert (
+        cfil.normalization.average_observations
+        is METHOD_RECIPES[("quick", "cfil")]["average_observations"]
+    )
+    assert TrainConfig.from_preset("smoke", "cfil") == TrainConfig.from_preset("smoke")

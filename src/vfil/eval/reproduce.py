@@ -144,7 +144,7 @@ def _train_one(demos: Path, run_dir: Path, method: str, seed: int, preset: str, 
     from vfil.train import TrainConfig, train
 
     overrides = {"val_demos": 1} if preset == "smoke" else {}  # 3 demos only
-    train_config = TrainConfig.from_preset(preset, seed=seed, **overrides)
+    train_config = TrainConfig.from_preset(preset, method, seed=seed, **overrides)
     return train(demos, run_dir, method, train_config, progress=progress)
 
 

@@ -166,7 +166,7 @@ def _config_from_args(args: argparse.Namespace) -> TrainConfig:
         value = getattr(args, option)
         if value is not None:
             overrides[name] = value
-    config = TrainConfig.from_preset(args.preset, **overrides)
+    config = TrainConfig.from_preset(args.preset, args.method, **overrides)
     if args.average_observations is not None:
         normalization = dataclasses.replace(
             config.normalization, average_observations=args.average_observations == "on"

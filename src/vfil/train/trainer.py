@@ -291,7 +291,7 @@ class TrainConfig:
         (`vfil evaluate`, 40 trials per method) went from VFIL 5/40 and CFIL 4/40 (no label
         noise, patience 10, never grasping at an unseen label) to VFIL 21/40 and CFIL 1/40.
         After time-wise normalization VFIL hardly needs the label, CFIL needs it to pick its
-        speed; both get the same recipe, and README reports both configurations.
+        speed. Where the two methods differ, :data:`METHOD_RECIPES` says so and why.
 
         Snapshots every 5 epochs: at most 10 (+ the last) of ≈ 0.2 MB each, so that `vfil
         select` can probe the epochs the open-loop validation loss would pass over (the best
@@ -329,13 +329,21 @@ class TrainConfig:
         )
 
     @classmethod
-    def from_preset(cls, name: str, **overrides: Any) -> TrainConfig:
-        """Returns the preset ``name`` with some fields replaced (unknown fields refused)."""
+    def from_preset(cls, name: str, method: str | None = None, **overrides: Any) -> TrainConfig:
+        """Returns the preset ``name`` — with ``method``'s own recipe where the preset has one
+        (:data:`METHOD_RECIPES`) — with some fields replaced (unknown fields refused)."""
         if name not in cls.PRESETS:
             raise ValueError(
                 f"unknown training preset {name!r}; valid presets: {', '.join(cls.PRESETS)}"
             )
         base: TrainConfig = getattr(cls, name)()
+        if method is not None:
+            recipe = METHOD_RECIPES.get((name, check_method(method)), {})
+            if recipe.get("average_observations") is not None:
+                normalization = dataclasses.replace(
+                    base.normalization, average_observations=recipe["average_observations"]
+                )
+                base = dataclasses.replace(base, normalization=normalization)
         known = {f.name for f in dataclasses.fields(cls)} - {"preset"}
         unknown = sorted(set(overrides) - known)
         if unknown:
@@ -368,6 +376,17 @@ class TrainConfig:
         if "normalization" in data:
             kwargs["normalization"] = NormalizationConfig(**data["normalization"])
         return cls(**kwargs)
+
+
+METHOD_RECIPES: dict[tuple[str, str], dict[str, Any]] = {
+    ("quick", "cfil"): {"average_observations": True},
+}
+"""Per preset and method, what differs from the preset. Chosen for each method by the same
+procedure (docs/training.md): a closed-loop probe at the training labels (0.4/0.6/0.8 Hz, both
+heights, 3 trials per cell, trial seed 1000, never the evaluation's) of each candidate recipe,
+keeping the one with the most successes. Quick: VFIL keeps the preset (sampled observations,
+29/54 over three training seeds against 25/54 averaged); CFIL averages its ω and τ inputs over
+the model period (11/18 against 6/18 sampled)."""
 
 
 def learning_rate_at(config: TrainConfig, epoch: int) -> float:
