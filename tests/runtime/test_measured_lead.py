@@ -36,3 +36,14 @@ def test_lag_is_measured_per_label_and_cached(demos, tmp_path, monkeypatch):
 
     monkeypatch.setattr(latency, "Rig", no_rig)
     assert follower_tracking_lag(demos, 0.10, 1.4, cache=cache)["lag_s"] == fast["lag_s"]
+
+
+def test_a_board_no_demonstration_saw_replays_the_nearest_demonstrated_height(demos, tmp_path):
+    from vfil.eval.latency import nearest_demonstrated_height
+
+    assert nearest_demonstrated_height(demos, 0.125, 0.6) == pytest.approx(0.10)
+    record = follower_tracking_lag(demos, 0.125, 0.6, cache=LagCache(tmp_path / "lag.json"))
+    assert record["height_m"] == pytest.approx(0.125)
+    assert abs(record["lag_s"]) < 0.01
+    with pytest.raises(ValueError, match="no 1 Hz demonstration"):
+        nearest_demonstrated_height(demos, 0.10, 1.0)

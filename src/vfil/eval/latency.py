@@ -51,6 +51,22 @@ def nominal_rig_config(height_m: float, f_label_hz: float, config: TrialConfig) 
     return trial_rig_config(TrialSpec("playback", height_m, f_label_hz, 0, 0), still)
 
 
+def nearest_demonstrated_height(dataset: Path, height_m: float, base_frequency_hz: float) -> float:
+    """The board height (m) of the dataset's f0 demonstrations nearest to ``height_m``."""
+    from vfil.data import open_dataset
+
+    heights = sorted(
+        {
+            e.board_height_m
+            for e in open_dataset(dataset)
+            if abs(e.f_label_hz - base_frequency_hz) < 1e-9
+        }
+    )
+    if not heights:
+        raise ValueError(f"{dataset}: no {base_frequency_hz:g} Hz demonstration to replay")
+    return min(heights, key=lambda h: (abs(h - height_m), h))
+
+
 def follower_tracking_lag(
     dataset: Path,
     height_m: float,
@@ -68,7 +84,13 @@ def follower_tracking_lag(
 
     config = config or TrialConfig()
     measurement = measurement or LagMeasurement()
-    demo, loop = playback_demonstration(dataset, height_m, base_frequency_hz)
+    # A board at a height no demonstration saw: replay the nearest demonstrated height's leader
+    # on the rig at this height (the lag is measured on the free-moving wiping joints).
+    demo, loop = playback_demonstration(
+        dataset,
+        nearest_demonstrated_height(dataset, height_m, base_frequency_hz),
+        base_frequency_hz,
+    )
     rig_config = nominal_rig_config(height_m, f_label_hz, config)
     key = lag_key(
         {
