@@ -42,8 +42,9 @@ def test_a_board_no_demonstration_saw_replays_the_nearest_demonstrated_height(de
     from vfil.eval.latency import nearest_demonstrated_height
 
     assert nearest_demonstrated_height(demos, 0.125, 0.6) == pytest.approx(0.10)
-    record = follower_tracking_lag(demos, 0.125, 0.6, cache=LagCache(tmp_path / "lag.json"))
-    assert record["height_m"] == pytest.approx(0.125)
-    assert abs(record["lag_s"]) < 0.01
+    cache = LagCache(tmp_path / "lag.json")
+    record = follower_tracking_lag(demos, 0.125, 0.6, cache=cache)
+    assert record["height_m"] == pytest.approx(0.10)  # measured where a demonstration was
+    assert record["lag_s"] == follower_tracking_lag(demos, 0.10, 0.6, cache=cache)["lag_s"]
     with pytest.raises(ValueError, match="no 1 Hz demonstration"):
         nearest_demonstrated_height(demos, 0.10, 1.0)
