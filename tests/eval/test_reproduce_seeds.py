@@ -70,6 +70,7 @@ def test_report_names_the_seeds_the_selection_and_its_wall_time(seeds_run):
         "| evaluate seed 6 |",
         "| train cfil seed 6 |",
         "eval/frequencies_vfil.png",
+        "runtime (Algorithm 2's delivery): interpolation `ramp`",
     ):
         assert needle in report
     assert (seeds_run / "eval" / "frequencies_cfil.png").read_bytes()[:4] == b"\x89PNG"

@@ -350,6 +350,15 @@ def _criterion_line(trial: TrialConfig) -> str:
     )
 
 
+def _settings_file(evaluation: Path) -> Path:
+    """The evaluation's settings.json: DIR/eval's own, or its first seed's (--train-seeds K)."""
+    own = evaluation / "settings.json"
+    if own.exists():
+        return own
+    seeds = sorted(evaluation.glob("seed_*/settings.json"))
+    return seeds[0] if seeds else own
+
+
 def _runtime_line(settings: Path) -> str:
     """Interpolation, lead setting and the measured leads, from an evaluation's settings."""
     try:
@@ -463,7 +472,7 @@ def write_report(
         f"- preset: `{config.preset}`; base seed: {config.seed} (every demonstration and trial "
         "seed is spawned from it and recorded in `demos/dataset.json`, `eval/results.json`)",
         f"- trials per cell: {plan.trials}; workers: {config.workers or os.cpu_count()}",
-        f"- runtime (Algorithm 2's delivery): {_runtime_line(out / 'eval' / 'settings.json')}",
+        f"- runtime (Algorithm 2's delivery): {_runtime_line(_settings_file(out / 'eval'))}",
         f"- success criterion: {_criterion_line(trial_config or TrialConfig())}",
         f"- software: {json.dumps(_versions())}",
         f"- machine: {_machine()}",
