@@ -82,7 +82,7 @@ def reasons_table(results: Sequence[TrialResult], method: str) -> str:
         for f in labels:
             cell = [r for r in rows if r.height_cm == h and r.f_label == f]
             counts = failure_reasons(cell)
-            values = " | ".join(str(counts.get(k, 0)) or "0" for k in FAILURE_REASONS)
+            values = " | ".join(str(counts.get(k, 0)) for k in FAILURE_REASONS)
             lines.append(f"| {h:g} | {f:g} | {len(cell)} | {values} |")
     total = failure_reasons(rows)
     values = " | ".join(str(total.get(k, 0)) for k in FAILURE_REASONS)
