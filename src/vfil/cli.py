@@ -184,7 +184,13 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         scene = replace(sim.scene, eraser_contact=args.eraser)
         config = replace(config, rig=replace(config.rig, sim=replace(sim, scene=scene)))
     results, elapsed = run_evaluation(
-        out, plan, sources, config, workers=args.workers, show_progress=not args.quiet
+        out,
+        plan,
+        sources,
+        config,
+        workers=args.workers,
+        show_progress=not args.quiet,
+        ray_address=args.ray,
     )
     print((out / "table.md").read_text())
     print(f"{len(results)} trials in {elapsed:.1f} s; results in {out / 'results.json'}")
@@ -226,7 +232,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         lag_cache=out / "tracking_lag.json",
     )
     results, elapsed = run_evaluation(
-        out, plan, sources, workers=args.workers, show_progress=not args.quiet
+        out, plan, sources, workers=args.workers, show_progress=not args.quiet, ray_address=args.ray
     )
     points = sweep_points(results)
     from vfil.data import open_dataset
@@ -536,6 +542,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="eraser contact model: the compliant felt pad (default) or the earlier rigid box "
         "(docs/task.md)",
     )
+    ev.add_argument(
+        "--ray",
+        default=None,
+        metavar="ADDRESS",
+        help="run the trials on a Ray cluster: 'auto' joins a running one, 'local' starts one "
+        "here, or give its address (needs the optional extra: pip install 'vfil[ray]'); "
+        "default: local processes",
+    )
     ev.add_argument("--quiet", action="store_true", help="no progress bar")
     ev.set_defaults(func=_cmd_evaluate)
 
@@ -557,6 +571,14 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--trials", type=int, default=2, help="trials per frequency (default 2)")
     sw.add_argument("--seed", type=int, default=0, help="base seed of the trial variation")
     sw.add_argument("--workers", type=_workers, default=None, help="processes (default: cores)")
+    sw.add_argument(
+        "--ray",
+        default=None,
+        metavar="ADDRESS",
+        help="run the trials on a Ray cluster: 'auto' joins a running one, 'local' starts one "
+        "here, or give its address (needs the optional extra: pip install 'vfil[ray]'); "
+        "default: local processes",
+    )
     sw.add_argument("--quiet", action="store_true", help="no progress bar")
     _add_runtime_options(sw)
     sw.set_defaults(func=_cmd_sweep)

@@ -7,17 +7,14 @@ method, so methods are compared on the same scenes.
 
 from __future__ import annotations
 
-import multiprocessing as mp
-import os
-import sys
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
 from vfil.data import Episode, open_dataset
+from vfil.eval.executor import TrialExecutor, make_executor
 from vfil.eval.trial import METHODS, TrialConfig, TrialResult, TrialSpec, run_trial
 from vfil.runtime.interpolation import RuntimeConfig
 from vfil.runtime.latency import LagCache
@@ -247,10 +244,6 @@ def _run_one(
     return result.to_dict()
 
 
-def _context() -> mp.context.BaseContext:
-    return mp.get_context("fork" if sys.platform.startswith("linux") else "spawn")
-
-
 def evaluate(
     plan: EvaluationPlan,
     sources: Sources,
@@ -258,31 +251,21 @@ def evaluate(
     traces: Path | None = None,
     workers: int | None = None,
     progress: Callable[[int, int, TrialResult], None] | None = None,
+    executor: TrialExecutor | None = None,
 ) -> list[TrialResult]:
-    """Runs every planned trial (in parallel) and returns the results in plan order."""
+    """Runs every planned trial (in parallel: ``executor``, by default a local process pool of
+    ``workers``) and returns the results in plan order."""
     config = config or TrialConfig()
     sources.check(plan.methods)
     specs = plan.specs()
     sources = sources.with_measured_leads(specs, config)  # once, before the workers fork
-    workers = max(1, min(workers or os.cpu_count() or 1, len(specs)))
+    executor = executor or make_executor(workers, None, len(specs))
     results: list[TrialResult | None] = [None] * len(specs)
-
-    def done(i: int, record: dict[str, object], count: int) -> None:
+    jobs = [(spec, sources, config, traces) for spec in specs]
+    for count, (i, record) in enumerate(executor.map_unordered(_run_one, jobs), start=1):
         results[i] = TrialResult(**record)
         if progress:
             progress(count, len(specs), results[i])
-
-    if workers == 1:
-        for i, spec in enumerate(specs):
-            done(i, _run_one(spec, sources, config, traces), i + 1)
-    else:
-        with ProcessPoolExecutor(max_workers=workers, mp_context=_context()) as pool:
-            futures = {
-                pool.submit(_run_one, spec, sources, config, traces): i
-                for i, spec in enumerate(specs)
-            }
-            for count, future in enumerate(as_completed(futures), start=1):
-                done(futures[future], future.result(), count)
     return [r for r in results if r is not None]
 
 

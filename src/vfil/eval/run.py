@@ -12,6 +12,7 @@ import numpy as np
 
 import vfil
 from vfil.atomic import write_json_atomically, write_text_atomically
+from vfil.eval.executor import make_executor
 from vfil.eval.protocol import EvaluationPlan, Sources, evaluate
 from vfil.eval.report import frequency_plot, frequency_summary, reasons_table, success_table
 from vfil.eval.trial import TrialConfig, TrialResult, TrialTrace, measure
@@ -24,8 +25,10 @@ def run_evaluation(
     config: TrialConfig | None = None,
     workers: int | None = None,
     show_progress: bool = True,
+    ray_address: str | None = None,
 ) -> tuple[list[TrialResult], float]:
-    """Runs the plan and writes results.json, settings.json, table.md, frequencies_*.png."""
+    """Runs the plan and writes results.json, settings.json, table.md, frequencies_*.png; on
+    the Ray cluster at ``ray_address`` when one is given, else in local processes."""
     config = config or TrialConfig()
     sources.check(plan.methods)
     if sources.dataset is not None and not (sources.dataset / "dataset.json").is_file():
@@ -50,8 +53,14 @@ def run_evaluation(
 
     start = time.perf_counter()
     try:
+        executor = make_executor(workers, ray_address, len(plan.specs()))
         results = evaluate(
-            plan, sources, config, traces=out / "traces", workers=workers, progress=tick
+            plan,
+            sources,
+            config,
+            traces=out / "traces",
+            progress=tick,
+            executor=executor,
         )
     finally:
         if bar is not None:
@@ -78,6 +87,7 @@ def run_evaluation(
                 if k.startswith(("eraser", "felt", "board_friction"))
             },
             "wall_time_s": round(elapsed, 2),
+            "executor": f"ray {ray_address}" if ray_address else f"local, {workers or 'cores'}",
             "vfil": vfil.__version__,
             "python": platform.python_version(),
             "numpy": np.__version__,
