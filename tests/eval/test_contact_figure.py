@@ -1,25 +1,17 @@
 """The eraser-model comparison: one playback per eraser model, statistics and the figure."""
 
 import json
-from dataclasses import replace
 
 import pytest
 
 from vfil.cli import main
 from vfil.eval.contact_figure import contact_comparison, plot_contact_comparison
 from vfil.eval.trial import TrialConfig
-from vfil.teleop.collect import CollectionPlan, collect_to_directory
-from vfil.teleop.demonstration import CollectionConfig
 
 
 @pytest.fixture(scope="module")
-def demos(tmp_path_factory):
-    out = tmp_path_factory.mktemp("demos")
-    config = CollectionConfig()
-    short = replace(config, operator=replace(config.operator, trial_s=14.0))
-    plan = CollectionPlan(frequencies_hz=(0.6,), heights_m=(0.10,), repeats=1, seed=5)
-    collect_to_directory(out, plan, short, workers=1, show_progress=False)
-    return out
+def demos(one_demo_dataset):
+    return one_demo_dataset(14.0, 5)
 
 
 def test_the_felt_eraser_stays_loaded_where_the_box_flickers(demos, tmp_path):

@@ -1,7 +1,6 @@
 """Executors: the local pool and Ray give the same records as running the jobs inline."""
 
 import json
-from dataclasses import replace
 
 import pytest
 
@@ -9,8 +8,6 @@ from vfil.eval.executor import LocalExecutor, RayExecutor, make_executor
 from vfil.eval.protocol import EvaluationPlan, Sources
 from vfil.eval.run import run_evaluation
 from vfil.eval.trial import TrialConfig
-from vfil.teleop.collect import CollectionPlan, collect_to_directory
-from vfil.teleop.demonstration import CollectionConfig
 
 
 def square_plus(x: int, y: int) -> int:
@@ -33,13 +30,8 @@ def test_make_executor_chooses_ray_only_with_an_address():
 
 
 @pytest.fixture(scope="module")
-def demos(tmp_path_factory):
-    out = tmp_path_factory.mktemp("demos")
-    config = CollectionConfig()
-    short = replace(config, operator=replace(config.operator, trial_s=14.0))
-    plan = CollectionPlan(frequencies_hz=(0.6,), heights_m=(0.10,), repeats=1, seed=7)
-    collect_to_directory(out, plan, short, workers=1, show_progress=False)
-    return out
+def demos(one_demo_dataset):
+    return one_demo_dataset(14.0, 7)
 
 
 def _records(path):

@@ -1,7 +1,6 @@
 """Autonomous trials: the success criterion on traces, trace files, and a real playback trial."""
 
 import json
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -10,8 +9,6 @@ import pytest
 from vfil.eval.protocol import EvaluationPlan, Sources, playback_demonstration
 from vfil.eval.run import recompute_from_traces, run_evaluation
 from vfil.eval.trial import TrialConfig, TrialTrace, measure
-from vfil.teleop.collect import CollectionPlan, collect_to_directory
-from vfil.teleop.demonstration import CollectionConfig
 
 RATE = 100
 
@@ -156,13 +153,8 @@ def test_a_trace_of_another_format_is_refused(tmp_path):
 
 
 @pytest.fixture(scope="module")
-def demos(tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("demos")
-    config = CollectionConfig()
-    short = replace(config, operator=replace(config.operator, trial_s=18.0))
-    plan = CollectionPlan(frequencies_hz=(0.6,), heights_m=(0.10,), repeats=1, seed=2)
-    collect_to_directory(out, plan, short, workers=1, show_progress=False)
-    return out
+def demos(one_demo_dataset) -> Path:
+    return one_demo_dataset(18.0, 2)
 
 
 def test_playback_evaluation_writes_results_tables_plots_and_traces(demos, tmp_path):

@@ -1,6 +1,5 @@
 """The follower's tracking lag measured on the trials' rig by replaying a demonstration."""
 
-from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -8,18 +7,11 @@ import pytest
 import vfil.eval.latency as latency
 from vfil.eval.latency import follower_tracking_lag
 from vfil.runtime.latency import LagCache
-from vfil.teleop.collect import CollectionPlan, collect_to_directory
-from vfil.teleop.demonstration import CollectionConfig
 
 
 @pytest.fixture(scope="module")
-def demos(tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("demos")
-    config = CollectionConfig()
-    short = replace(config, operator=replace(config.operator, trial_s=18.0))
-    plan = CollectionPlan(frequencies_hz=(0.6,), heights_m=(0.10,), repeats=1, seed=2)
-    collect_to_directory(out, plan, short, workers=1, show_progress=False)
-    return out
+def demos(one_demo_dataset) -> Path:
+    return one_demo_dataset(18.0, 2)
 
 
 def test_lag_is_measured_per_label_and_cached(demos, tmp_path, monkeypatch):

@@ -12,6 +12,7 @@ one, ``"local"`` starts one on this machine). Results come back in completion or
 from __future__ import annotations
 
 import multiprocessing as mp
+import os
 import sys
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -88,8 +89,6 @@ class RayExecutor:
 
 def make_executor(workers: int | None, ray_address: str | None, n_jobs: int) -> TrialExecutor:
     """Ray when an address is given, else the local pool with at most ``n_jobs`` workers."""
-    import os
-
     if ray_address:
         return RayExecutor(address=ray_address)
     return LocalExecutor(max(1, min(workers or os.cpu_count() or 1, max(n_jobs, 1))))
