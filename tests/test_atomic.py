@@ -11,6 +11,8 @@ import pytest
 
 from vfil.atomic import (
     is_temporary,
+    remove_temporaries,
+    replace_directory,
     write_atomically,
     write_bytes_atomically,
     write_json_atomically,
@@ -103,3 +105,45 @@ def test_a_failed_write_leaves_the_old_file_and_no_temporary(tmp_path):
         write_bytes_atomically(path, "not bytes")  # type: ignore[arg-type]
     assert json.loads(path.read_text()) == {"a": 1}
     assert sorted(p.name for p in tmp_path.iterdir()) == ["results.json"]
+
+
+def test_a_directory_is_replaced_whole_or_not_at_all(tmp_path: Path, umask) -> None:
+    umask(0o027)
+    target = tmp_path / "ckpt"
+
+    def build(text: str):
+        def write(d: Path) -> None:
+            (d / "a.txt").write_text(text)
+            (d / "b.txt").write_text(text)
+
+        return write
+
+    replace_directory(target, build("one"))
+    assert stat.S_IMODE(target.stat().st_mode) == 0o750  # 0o777 less the umask
+    replace_directory(target, build("two"))
+    assert sorted(p.name for p in target.iterdir()) == ["a.txt", "b.txt"]
+    assert (target / "a.txt").read_text() == "two"
+
+    def failing(d: Path) -> None:
+        (d / "a.txt").write_text("three")
+        raise RuntimeError("disk gone")
+
+    with pytest.raises(RuntimeError, match="disk gone"):
+        replace_directory(target, failing)
+    assert (target / "a.txt").read_text() == "two"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ckpt"]  # no temporary, no old copy
+
+
+def test_remove_temporaries_removes_only_a_killed_writers_leftovers(tmp_path: Path) -> None:
+    keep = [tmp_path / "run.json", tmp_path / ".vfil.lock", tmp_path / "best" / "checkpoint.json"]
+    gone = [tmp_path / ".run.json.tmp-0a1b2c3d", tmp_path / "best" / ".w.safetensors.tmp-00ff00ff"]
+    for path in keep + gone:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text("x")
+    half = tmp_path / "snapshots" / ".epoch_002.tmp-12345678"
+    (half / "inner").mkdir(parents=True)
+    (half / "inner" / ".x.tmp-87654321").write_text("x")
+    removed = remove_temporaries(tmp_path)
+    assert set(removed) == {*gone, half}
+    assert all(p.exists() for p in keep) and not any(p.exists() for p in [*gone, half])
+    assert remove_temporaries(tmp_path / "absent") == []

@@ -15,6 +15,7 @@ import contextlib
 import json
 import os
 import secrets
+import shutil
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
@@ -22,6 +23,8 @@ __all__ = [
     "TEMP_MARK",
     "fsync_directory",
     "is_temporary",
+    "remove_temporaries",
+    "replace_directory",
     "write_atomically",
     "write_bytes_atomically",
     "write_json_atomically",
@@ -36,6 +39,27 @@ _MODE = 0o666  # before the umask, as open() and every ordinary tool creates fil
 def is_temporary(name: str) -> bool:
     """Whether a file name is one of this module's temporary files (a crashed writer's leftover)."""
     return name.startswith(".") and TEMP_MARK in name
+
+
+def remove_temporaries(root: Path) -> list[Path]:
+    """Removes the temporary files and directories a killed writer left anywhere under ``root``
+    (names :func:`is_temporary` knows) and returns them; for a writer that holds ``root``
+    alone (under its output lock) before it starts."""
+    root = Path(root)
+    if not root.is_dir():
+        return []
+    found = sorted(p for p in root.rglob(f".*{TEMP_MARK}*") if is_temporary(p.name))
+    removed = []
+    for path in found:
+        if not path.exists():  # inside a temporary directory removed before it
+            continue
+        if path.is_dir() and not path.is_symlink():
+            shutil.rmtree(path, ignore_errors=True)
+        else:
+            with contextlib.suppress(FileNotFoundError):
+                path.unlink()
+        removed.append(path)
+    return removed
 
 
 def fsync_directory(directory: Path) -> None:
@@ -104,3 +128,28 @@ def write_text_atomically(path: Path, text: str) -> Path:
 def write_json_atomically(path: Path, payload: object) -> Path:
     """Writes JSON (no NaN allowed) atomically."""
     return write_text_atomically(path, json.dumps(payload, indent=2, allow_nan=False) + "\n")
+
+
+def replace_directory(path: Path, build: Callable[[Path], None]) -> Path:
+    """Builds a directory with ``build(tmp)`` in a temporary directory beside ``path`` (mode
+    0o777 less the umask), then swaps it in: the old one renamed aside, the new one renamed into
+    place, the old one removed. A reader sees the old directory or the whole new one, and a kill
+    between the two renames leaves no ``path`` but both halves under temporary names (swept by
+    :func:`remove_temporaries`). On any error before the swap ``path`` is untouched."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    token = secrets.token_hex(4)
+    tmp = path.with_name(f".{path.name}{TEMP_MARK}{token}")
+    old = path.with_name(f".{path.name}{TEMP_MARK}{token}-old")
+    tmp.mkdir()
+    try:
+        build(tmp)
+        if path.exists():
+            os.replace(path, old)
+        os.replace(tmp, path)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    fsync_directory(path.parent)
+    shutil.rmtree(old, ignore_errors=True)
+    return path

@@ -20,6 +20,7 @@ from vfil.eval.gym_env import ENV_ID, PolicyAgent, WipingEnv
 from vfil.eval.protocol import EvaluationPlan, Sources, evaluate
 from vfil.eval.trial import TrialConfig
 from vfil.runtime.interpolation import RuntimeConfig
+from vfil.supervisor import SupervisorConfig
 from vfil.tasks.wiping import TrialTrace
 from vfil.train import train
 
@@ -36,6 +37,28 @@ def test_check_env_passes_and_renders_rgb_array():
         assert frame.std() > 10  # a picture, not a blank buffer
         env.step(env.action_space.sample())
         assert not np.array_equal(env.render(), np.zeros_like(frame))
+    finally:
+        env.close()
+
+
+def test_the_action_space_is_the_supervisors_command_envelope():
+    """The bounds are what the supervisor lets through: joint ranges (with the gripper's
+    squeeze allowance), the servos' no-load speeds, their torque limits."""
+    env = WipingEnv(f_label_hz=1.0, duration_s=1.0)
+    try:
+        limits = SupervisorConfig()
+        speed = np.asarray(limits.command_velocity_limit_rad_s)
+        torque = np.asarray(limits.command_torque_limit_nm)
+        np.testing.assert_array_equal(env.action_space.high[7:14], speed)
+        np.testing.assert_array_equal(env.action_space.high[14:], torque)
+        assert (speed < 6.0).all()  # the servos' no-load speeds, not the old ±10 rad/s
+        allowance = np.asarray(limits.command_range_allowance_rad)
+        np.testing.assert_array_equal(
+            env.action_space.low[:7], np.asarray(limits.joint_lower_rad) - allowance
+        )
+        np.testing.assert_array_equal(
+            env.action_space.high[:7], np.asarray(limits.joint_upper_rad) + allowance
+        )
     finally:
         env.close()
 

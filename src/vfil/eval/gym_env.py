@@ -17,9 +17,11 @@ observation
     gives them to such a model.
 action
     ``Box(21,)`` float64: the leader state the follower's 4-channel law tracks — θ (rad),
-    ω (rad/s, real time), τ (N·m). The bounds are the arm's joint ranges, ±10 rad/s and its
-    torque limits; actions are not clipped (a command the servos refuse ends the trial as a
-    fault, as in the runtime).
+    ω (rad/s, real time), τ (N·m). The bounds are the safety supervisor's command envelope
+    (:class:`~vfil.supervisor.SupervisorConfig`: the joint ranges with the gripper's squeeze
+    allowance, the servos' no-load speeds and torque limits), so that an action inside the
+    space is never held for its range, speed or torque; actions are not clipped (a command the
+    supervisor refuses is held, and one it stops on ends the trial as a fault, as at run time).
 step
     One model step: the loop runs from this model step to the next, ``T_m = f0/(f·F)`` s under
     VFIL timing (``method="vfil"``) or ``1/F`` under CFIL, on the drift-free scheduler — so
@@ -68,7 +70,6 @@ from vfil.channels import (
     LEADER_OMEGA,
     LEADER_TAU,
     LEADER_THETA,
-    N_JOINTS,
     OMEGA,
     TAU,
     THETA,
@@ -79,6 +80,7 @@ from vfil.rig import Rig
 from vfil.runtime.interpolation import DEFAULT_INTERPOLATION, DEFAULT_VELOCITY_REFERENCE
 from vfil.runtime.leaders import ModelLeader, PolicyError
 from vfil.runtime.scheduler import ModelStepScheduler
+from vfil.supervisor import SupervisorConfig
 from vfil.tasks.wiping import TrialTrace
 from vfil.timebase import BASE_FREQUENCY_HZ, CONTROL_PERIOD_S, MODEL_RATE_HZ
 
@@ -87,8 +89,6 @@ __all__ = ["ENV_ID", "PolicyAgent", "WipingEnv"]
 ENV_ID = "vfil/Wiping-v0"
 """The registered id."""
 LATENCIES: tuple[str, ...] = ("runtime", "none")
-MAX_SPEED_RAD_S = 10.0
-"""The action space's bound on the leader's ω (rad/s)."""
 
 _ABORT = object()
 
@@ -203,13 +203,15 @@ class WipingEnv(gym.Env):
         TrialSpec(method, self.height_m, self.f_label_hz, 0, 0)  # validates height and label
         self.render_mode = render_mode
         self.width, self.height, self.camera = int(width), int(height), camera
-        arm = config.rig.sim.arm
-        ranges = np.asarray(arm.joint_ranges_rad, dtype=float)
-        torque = np.asarray(arm.torque_limits_nm, dtype=float)
-        speed = np.full(N_JOINTS, MAX_SPEED_RAD_S)
+        limits = SupervisorConfig()  # what run_trial's rig enforces on every command
+        allowance = np.asarray(limits.command_range_allowance_rad, dtype=float)
+        lower = np.asarray(limits.joint_lower_rad, dtype=float) - allowance
+        upper = np.asarray(limits.joint_upper_rad, dtype=float) + allowance
+        speed = np.asarray(limits.command_velocity_limit_rad_s, dtype=float)
+        torque = np.asarray(limits.command_torque_limit_nm, dtype=float)
         self.action_space = spaces.Box(
-            low=np.concatenate([ranges[:, 0], -speed, -torque]),
-            high=np.concatenate([ranges[:, 1], speed, torque]),
+            low=np.concatenate([lower, -speed, -torque]),
+            high=np.concatenate([upper, speed, torque]),
             dtype=np.float64,
         )
         low = np.full(INPUT_SIZE, -np.inf)

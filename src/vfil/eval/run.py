@@ -47,6 +47,8 @@ def run_evaluation(
     done = _finished_trials(out, plan, _setup(sources, config)) if resume else {}
     sources = sources.with_measured_leads(plan.specs(), config)  # recorded in settings.json
     out.mkdir(parents=True, exist_ok=True)
+    if not resume:  # a fresh run supersedes an earlier one: its records go before its traces
+        (out / "results.json").unlink(missing_ok=True)
     keep = {f"{name}.npz" for name in done}
     for stale in (out / "traces").glob("*.npz"):  # traces of an earlier plan would mix in
         if stale.name not in keep:

@@ -19,8 +19,6 @@ a temporary directory and renamed into place.
 from __future__ import annotations
 
 import math
-import os
-import shutil
 import sys
 import time
 from collections.abc import Sequence
@@ -28,7 +26,7 @@ from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from vfil.atomic import write_json_atomically
+from vfil.atomic import replace_directory, write_json_atomically
 from vfil.eval.protocol import EvaluationPlan, Sources, evaluate
 from vfil.eval.trial import TrialConfig, TrialResult
 from vfil.model import CheckpointError, load_checkpoint, save_checkpoint
@@ -230,25 +228,17 @@ def _cells(results: Sequence[TrialResult]) -> list[dict[str, Any]]:
 def _install(source: Path, run_dir: Path, extra: dict[str, Any]) -> Path:
     """Re-saves ``source`` with ``extra`` into RUN/selected via a temporary directory."""
     ckpt = load_checkpoint(source)
-    final = run_dir / SELECTED_DIR
-    tmp = run_dir / f".tmp-{SELECTED_DIR}-{os.getpid()}"
-    old = run_dir / f".old-{SELECTED_DIR}-{os.getpid()}"
-    for stale in (tmp, old):
-        if stale.exists():
-            shutil.rmtree(stale)
-    save_checkpoint(
-        tmp,
-        ckpt.model,
-        ckpt.scaler,
-        {**ckpt.extra, **extra, "kind": "selected"},
-        method=ckpt.method,
-        normalization=ckpt.normalization,
+    return replace_directory(
+        run_dir / SELECTED_DIR,
+        lambda tmp: save_checkpoint(
+            tmp,
+            ckpt.model,
+            ckpt.scaler,
+            {**ckpt.extra, **extra, "kind": "selected"},
+            method=ckpt.method,
+            normalization=ckpt.normalization,
+        ),
     )
-    if final.exists():
-        os.replace(final, old)
-    os.replace(tmp, final)
-    shutil.rmtree(old, ignore_errors=True)
-    return final
 
 
 def select_checkpoint(

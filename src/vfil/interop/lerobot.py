@@ -27,11 +27,8 @@ destination is replaced only if it is itself a LeRobot directory (has ``meta/inf
 
 from __future__ import annotations
 
-import contextlib
 import json
 import os
-import secrets
-import shutil
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -40,6 +37,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from vfil.atomic import replace_directory
 from vfil.data import (
     DatasetError,
     Episode,
@@ -356,20 +354,7 @@ def _replace_directory(out: Path, write: Any) -> None:
         raise ValueError(f"{out}: exists and is not a directory")
     if out.is_dir() and any(out.iterdir()) and not (out / INFO_PATH).is_file():
         raise ValueError(f"{out}: not empty and not a LeRobot dataset; refusing to replace it")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.parent / f".{out.name}.tmp-{secrets.token_hex(4)}"
-    old = out.parent / f".{out.name}.old-{secrets.token_hex(4)}"
-    tmp.mkdir()
-    try:
-        write(tmp)
-        if out.exists():
-            os.replace(out, old)
-        os.replace(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    with contextlib.suppress(OSError):
-        shutil.rmtree(old)
+    replace_directory(out, write)
 
 
 def export_lerobot(

@@ -32,9 +32,7 @@ import hashlib
 import io
 import json
 import math
-import os
-import shutil
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -44,7 +42,7 @@ from safetensors import SafetensorError
 from safetensors.torch import load as safetensors_load
 from safetensors.torch import save as safetensors_save
 
-from vfil.atomic import write_bytes_atomically
+from vfil.atomic import replace_directory, write_bytes_atomically
 from vfil.data import DatasetIndex
 from vfil.model import (
     F2FL,
@@ -334,22 +332,13 @@ def _save_snapshot(
     extra: Mapping[str, Any],
     trained: Mapping[str, Any],
 ) -> Path:
-    """Writes RUN/snapshots/epoch_NNN whole: into a temporary directory, then renamed."""
-    root = run_path / SNAPSHOTS_DIR
-    root.mkdir(parents=True, exist_ok=True)
-    final = root / f"epoch_{epoch:03d}"
-    tmp = root / f".tmp-epoch_{epoch:03d}-{os.getpid()}"
-    if tmp.exists():
-        shutil.rmtree(tmp)
-    save_checkpoint(tmp, model, scaler, {**extra, "kind": "snapshot"}, **trained)
-    if final.exists():  # a resume redoing this epoch: same weights, replace them
-        old = root / f".old-epoch_{epoch:03d}-{os.getpid()}"
-        os.replace(final, old)
-        os.replace(tmp, final)
-        shutil.rmtree(old, ignore_errors=True)
-    else:
-        os.replace(tmp, final)
-    return final
+    """Writes RUN/snapshots/epoch_NNN whole: built in a temporary directory, then swapped in
+    (a resume redoing this epoch writes the same weights again)."""
+    final = run_path / SNAPSHOTS_DIR / f"epoch_{epoch:03d}"
+    return replace_directory(
+        final,
+        lambda tmp: save_checkpoint(tmp, model, scaler, {**extra, "kind": "snapshot"}, **trained),
+    )
 
 
 def _restore_last(
@@ -393,19 +382,32 @@ def _save_last(
     trainer_state: Mapping[str, Any],
 ) -> None:
     """Writes ``last/``: optimizer file first (new name), then the checkpoint as the commit."""
-    directory.mkdir(parents=True, exist_ok=True)
     blob = _optimizer_blob(optimizer)
     digest = hashlib.sha256(blob).hexdigest()
     name = f"{_OPT_PREFIX}{digest[:16]}{_OPT_SUFFIX}"
-    write_bytes_atomically(directory / name, blob)
     state = dict(trainer_state)
     best = state["best_loss"]
     state["best_loss"] = None if not math.isfinite(best) else best
     state["optimizer"] = {"file": name, "sha256": digest, "bytes": len(blob), "type": "Adam"}
-    save_checkpoint(
-        directory, model, scaler, {**extra, "kind": "last", "trainer_state": state}, **trained
-    )
-    for stale in directory.iterdir():
-        if stale.name.startswith(_OPT_PREFIX) and stale.name != name:
-            with contextlib.suppress(OSError):
-                stale.unlink()
+
+    def write(target: Path) -> None:
+        write_bytes_atomically(target / name, blob)
+        save_checkpoint(
+            target, model, scaler, {**extra, "kind": "last", "trainer_state": state}, **trained
+        )
+        for stale in target.iterdir():
+            if stale.name.startswith(_OPT_PREFIX) and stale.name != name:
+                with contextlib.suppress(OSError):
+                    stale.unlink()
+
+    commit_checkpoint_dir(directory, write)
+
+
+def commit_checkpoint_dir(directory: Path, write: Callable[[Path], None]) -> None:
+    """Writes a checkpoint directory with ``write(dir)`` so that it only ever exists whole: the
+    first save builds it aside and renames it in; later saves rewrite it in place, where the
+    manifest's atomic replacement is the commit (the previous weights stay until then)."""
+    if (directory / "checkpoint.json").is_file():
+        write(directory)
+    else:
+        replace_directory(directory, write)

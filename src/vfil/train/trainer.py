@@ -36,7 +36,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from vfil.atomic import write_bytes_atomically
+from vfil.atomic import remove_temporaries, write_bytes_atomically
 from vfil.channels import INPUT_FOLLOWER, INPUT_LABEL, TAU
 from vfil.data import DatasetError, DatasetIndex
 from vfil.model import F2FL, ChannelScaler, save_checkpoint
@@ -57,6 +57,7 @@ from vfil.train.run_dir import (
     _restore_last,
     _save_last,
     _save_snapshot,
+    commit_checkpoint_dir,
 )
 from vfil.train.sequences import (
     ScaledSequence,
@@ -399,8 +400,9 @@ class _EpochWriter:
             "val_loss": val_loss,
         }
         if improved:
-            save_checkpoint(
-                run_path / BEST_DIR, model, scaler, {**extra, "kind": "best"}, **trained
+            commit_checkpoint_dir(
+                run_path / BEST_DIR,
+                lambda d: save_checkpoint(d, model, scaler, {**extra, "kind": "best"}, **trained),
             )
         every = config.snapshot_every
         if every and (epoch % every == 0 or state.stop_reason):
@@ -419,14 +421,20 @@ class _EpochWriter:
                 "stop_reason": state.stop_reason,
             },
         )
-        write_bytes_atomically(run_path / LOSS_CSV, _csv_bytes(state.history))
-        _plot_losses(
-            state.history,
-            run_path / LOSS_PNG,
-            f"{self.method.upper()} · {config.preset} · {config.model.num_layers}×"
-            f"{config.model.hidden_size} LSTM",
-            state.best_epoch,
-        )
+        _write_history(run_path, self.method, config, state)
+
+
+def _write_history(run_path: Path, method: str, config: TrainConfig, state: _TrainingState) -> None:
+    """Writes RUN/loss.csv and RUN/loss.png from the history (derived files: a resume rewrites
+    them from ``last/``: a kill between the commit of ``last/`` and these leaves none stale)."""
+    write_bytes_atomically(run_path / LOSS_CSV, _csv_bytes(state.history))
+    _plot_losses(
+        state.history,
+        run_path / LOSS_PNG,
+        f"{method.upper()} · {config.preset} · {config.model.num_layers}×"
+        f"{config.model.hidden_size} LSTM",
+        state.best_epoch,
+    )
 
 
 def _run_epochs(
@@ -516,11 +524,14 @@ def train(
     t_start = time.perf_counter()
     method = _check_arguments(method, config, session_epochs)
     plan = _plan_run(data_dir, run_dir, method, config, resume)
+    remove_temporaries(plan.run_path)  # what a killed session left half-written
     device = resolve_device(config.device)
     monitor = "val_loss" if plan.split.val else "train_loss"
     with _torch_threads(config.threads):
         state = _initial_state(plan, config, device, resume)
         start_epoch = len(state.history)
+        if start_epoch:  # resumed: the files derived from last/ may lag behind it
+            _write_history(plan.run_path, method, config, state)
         if state.stop_reason:
             elapsed = time.perf_counter() - t_start
             return _result(
