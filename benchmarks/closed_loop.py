@@ -3,9 +3,11 @@
 Run: python benchmarks/closed_loop.py [--seconds 10] [--checkpoint RUN/best] [--threaded]
 For the paper (8 x 200) and quick model sizes, runs the follower-only world with the model as
 leader (VFIL timing) and prints simulated seconds per wall second, the model steps taken and
-the time per control step; the model-free loop (the follower holding still) is measured in the
-same run as the baseline. Without --checkpoint the models have random weights: the timing of
-inference does not depend on them, but the arm's motion (and so the contacts) does.
+the time per control step; the model-free loop (the follower holding still) and the physics
+alone (``mj_step`` on the same world) are measured in the same run as the baselines, and each
+row's step rate is printed as a fraction of the physics-alone rate. --numpy runs the 500 Hz path
+without the compiled kernels (vfil.jit). Without --checkpoint the models have random weights:
+the timing of inference does not depend on them, but the arm's motion (and so the contacts) does.
 """
 
 from __future__ import annotations
@@ -14,14 +16,17 @@ import argparse
 import time
 from pathlib import Path
 
+import mujoco
 import numpy as np
 import torch
 
+from vfil import jit
 from vfil.eval.trial import TrialConfig, TrialSpec, trial_rig_config
 from vfil.model import F2FL, ChannelScaler, ModelConfig, StepPolicy, load_checkpoint
 from vfil.rig import Rig
 from vfil.runtime.leaders import ModelLeader, PlaybackLeader
 from vfil.runtime.loop import AutonomousLoop
+from vfil.supervisor import Supervisor, SupervisorConfig
 
 
 def _policy(preset: str, checkpoint: Path | None) -> StepPolicy:
@@ -34,12 +39,42 @@ def _policy(preset: str, checkpoint: Path | None) -> StepPolicy:
     return StepPolicy(F2FL(ModelConfig.preset(preset)), scaler)
 
 
-def _run(leader, seconds: float) -> tuple[float, int]:
-    rig = Rig(trial_rig_config(TrialSpec("vfil", 0.10, 0.6, 0, 1), TrialConfig()))
-    loop = AutonomousLoop(rig.sim, rig.follower_controller(), leader)
+def _rig() -> Rig:
+    return Rig(trial_rig_config(TrialSpec("vfil", 0.10, 0.6, 0, 1), TrialConfig()))
+
+
+def _physics_alone(seconds: float) -> float:
+    """Simulated seconds per wall second of ``mj_step`` alone on the trials' world."""
+    sim = _rig().sim
+    n = round(seconds / sim.control_period_s)
+    start = time.perf_counter()
+    for _ in range(n):
+        mujoco.mj_step(sim.model, sim.data, nstep=sim.config.substeps)
+    return seconds / (time.perf_counter() - start)
+
+
+def _run(leader, seconds: float, supervised: bool = True) -> tuple[float, int]:
+    """Real-time factor and model steps of one run; it must run its whole length (a run the
+    supervisor stops early would time nothing)."""
+    rig = _rig()
+    supervisor = Supervisor(SupervisorConfig.preset("quick" if supervised else "off"))
+    loop = AutonomousLoop(rig.sim, rig.follower_controller(), leader, supervisor)
     n = round(seconds / rig.sim.control_period_s)
     stats = loop.run(n)
+    if stats.failure is not None or stats.control_steps < n:
+        raise SystemExit(
+            f"the run stopped after {stats.control_steps} of {n} steps ({stats.failure}): "
+            "nothing to time"
+        )
     return stats.real_time_factor, len(getattr(leader, "model_step_control_steps", []))
+
+
+def _hold_still() -> PlaybackLeader:
+    """The follower commanded to stay at the trials' start pose (at rest)."""
+    pose = _rig().sim.encoder_angles_rad[-1]
+    still = np.tile(pose, (2, 1))
+    rest = np.zeros((2, 7))
+    return PlaybackLeader(still, rest, rest, 500.0, 0.6)
 
 
 def main() -> None:
@@ -52,26 +87,42 @@ def main() -> None:
         help="a trained checkpoint to use for the quick size",
     )
     parser.add_argument("--threaded", action="store_true", help="model on its own thread")
+    parser.add_argument("--numpy", action="store_true", help="without the compiled kernels")
     args = parser.parse_args()
+    jit.ENABLED = jit.AVAILABLE and not args.numpy
     torch.set_num_threads(1)
-    hold = np.zeros((2, 7))
-    rtf, _ = _run(PlaybackLeader(hold, hold, hold, 500.0, 0.6), args.seconds)
+    _run(_hold_still(), 1.0)  # warm up (kernels compiled or loaded from their cache)
+    physics = _physics_alone(args.seconds)
+    rtf, _ = _run(_hold_still(), args.seconds)
     ts = 0.002
+    print(f"500 Hz path: {'compiled kernels' if jit.ENABLED else 'NumPy'}")
     print(
         f"{'leader':28s}{'label Hz':>9s}{'model steps':>12s}{'x real time':>12s}"
-        f"{'us/ctrl step':>13s}"
+        f"{'us/ctrl step':>13s}{'x physics rate':>15s}"
     )
-    print(f"{'none (hold still)':28s}{'-':>9s}{0:>12d}{rtf:12.1f}{ts / rtf * 1e6:13.1f}")
+    print(
+        f"{'physics alone (mj_step)':28s}{'-':>9s}{0:>12d}{physics:12.1f}"
+        f"{ts / physics * 1e6:13.1f}{1.0:15.2f}"
+    )
+    print(
+        f"{'none (hold still)':28s}{'-':>9s}{0:>12d}{rtf:12.1f}{ts / rtf * 1e6:13.1f}"
+        f"{rtf / physics:15.2f}"
+    )
     for preset in ("quick", "paper"):
         ck = args.checkpoint if preset == "quick" else None
         policy = _policy(preset, ck)
         for f in (0.2, 0.6, 1.0, 1.4):
             leader = ModelLeader(policy, "vfil", f, threaded=args.threaded)
             start = time.perf_counter()
-            rtf, steps = _run(leader, args.seconds)
+            # Random weights command anything: the supervisor would stop the run, so it is off
+            # there (its cost, ~1.3 us per step, is in the hold-still and trained rows).
+            rtf, steps = _run(leader, args.seconds, supervised=ck is not None)
             del start
             name = f"{preset} ({'trained' if ck else 'random weights'})"
-            print(f"{name:28s}{f:9.1f}{steps:12d}{rtf:12.1f}{ts / rtf * 1e6:13.1f}")
+            print(
+                f"{name:28s}{f:9.1f}{steps:12d}{rtf:12.1f}{ts / rtf * 1e6:13.1f}"
+                f"{rtf / physics:15.2f}"
+            )
 
 
 if __name__ == "__main__":

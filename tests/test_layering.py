@@ -22,7 +22,7 @@ from pathlib import Path
 import pytest
 
 SRC = Path(__file__).resolve().parents[1] / "src"
-LEAVES = {"atomic", "timebase", "channels", "plotting", "processes", "arguments"}
+LEAVES = {"atomic", "timebase", "channels", "plotting", "processes", "arguments", "jit"}
 ALLOWED: dict[str, set[str]] = {
     "atomic": set(),
     "timebase": set(),
@@ -30,6 +30,7 @@ ALLOWED: dict[str, set[str]] = {
     "plotting": {"atomic"},
     "processes": set(),
     "arguments": set(),
+    "jit": set(),
     "control": set(),
     "data": set(),
     "robot": set(),

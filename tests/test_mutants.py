@@ -66,8 +66,8 @@ MUTANTS: tuple[Mutant, ...] = (
     Mutant(
         "no divergence check in the simulator",
         "robot/sim.py",
-        "if not math.isfinite(np.add.reduce(self._qpos)):",
-        "if False:",
+        '        raise FloatingPointError(f"simulation diverged',
+        '        self._read_encoders()\n        return\n        raise FloatingPointError(f"simulation diverged',  # noqa: E501
         ("tests/robot/test_sim.py::test_a_diverging_simulation_is_stopped_not_silently_reset",),
     ),
     Mutant(

@@ -36,7 +36,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from vfil import jit
 from vfil.control.joint import JointState
+from vfil.jit import njit
 from vfil.robot.crane_x7 import CONTROLLED_JOINTS, ArmParameters
 
 #: Kinds of intervention, in the order the slow path tests them (the first that applies names
@@ -192,6 +194,41 @@ class SupervisorReport:
         }
 
 
+@njit(cache=True, nogil=True)
+def _envelope(
+    follower_theta: np.ndarray,
+    follower_omega: np.ndarray,
+    command_theta: np.ndarray,
+    command_omega: np.ndarray,
+    command_tau: np.ndarray,
+    centre: np.ndarray,
+    half_width: np.ndarray,
+    block: np.ndarray,
+    deviation: np.ndarray,
+) -> float:
+    """:meth:`Supervisor.check`'s NumPy block in one compiled pass (the same operations): fills
+    the checked (6, n) block and its deviation |X − centre| − half_width, returns the largest
+    deviation (NaN if any is NaN, as ``np.maximum.reduce``)."""
+    n = block.shape[1]
+    worst = -np.inf
+    for j in range(n):
+        block[0, j] = follower_theta[j]
+        block[1, j] = follower_omega[j]
+        block[2, j] = command_theta[j]
+        block[3, j] = command_omega[j]
+        block[4, j] = command_tau[j]
+        block[5, j] = command_theta[j] - follower_theta[j]
+    for r in range(6):
+        for j in range(n):
+            d = abs(block[r, j] - centre[r, j]) - half_width[r, j]
+            deviation[r, j] = d
+            if d != d or worst != worst:
+                worst = np.nan
+            elif d > worst:
+                worst = d
+    return worst
+
+
 class Supervisor:
     """Checks every period's command against the limits of :class:`SupervisorConfig`."""
 
@@ -255,17 +292,30 @@ class Supervisor:
         if not self._enabled:
             return command
         block = self._blocks[self._next]
-        block[0] = follower.theta
-        block[1] = follower.omega
-        block[2] = command.theta
-        block[3] = command.omega
-        block[4] = command.tau
-        np.subtract(block[2], block[0], out=block[5])
-        d = self._deviation
-        np.subtract(block, self._centre, out=d)
-        np.abs(d, out=d)
-        d -= self._half_width
-        worst = np.maximum.reduce(d, axis=None)
+        if jit.ENABLED:
+            worst = _envelope(
+                follower.theta,
+                follower.omega,
+                command.theta,
+                command.omega,
+                command.tau,
+                self._centre,
+                self._half_width,
+                block,
+                self._deviation,
+            )
+        else:
+            block[0] = follower.theta
+            block[1] = follower.omega
+            block[2] = command.theta
+            block[3] = command.omega
+            block[4] = command.tau
+            np.subtract(block[2], block[0], out=block[5])
+            d = self._deviation
+            np.subtract(block, self._centre, out=d)
+            np.abs(d, out=d)
+            d -= self._half_width
+            worst = np.maximum.reduce(d, axis=None)
         if worst <= 0.0 and not missed:  # NaN fails the comparison, as it must
             self._next ^= 1
             self._safe = block

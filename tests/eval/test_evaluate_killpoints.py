@@ -92,3 +92,22 @@ def test_a_fresh_evaluation_killed_over_an_earlier_one_leaves_no_record_without_
     for k in (1, 2, 3):  # before the first trial ends: settings.json, a trace, results.json
         run_killed_at(job, k, "before")
         assert_readable(out, reference)
+
+
+def test_a_fresh_evaluation_refuses_to_delete_an_interrupted_ones_trials(demos, tmp_path):
+    """Killed after its first trial was recorded, an evaluation's finished trial is not deleted
+    by a rerun without --resume (refused in one line); --resume keeps it and runs the rest."""
+    sources = Sources(dataset=demos)
+    out = tmp_path / "out"
+
+    def job() -> None:
+        run_evaluation(out, PLAN, sources, CONFIG, workers=1, show_progress=False)
+
+    run_killed_at(job, 3, "after")  # settings.json, the first trace, then its record
+    first = _records(out)
+    assert len(first) == 1
+    with pytest.raises(ValueError, match="recorded 1 finished trial there; pass --resume"):
+        job()
+    assert _records(out) == first
+    run_evaluation(out, PLAN, sources, CONFIG, workers=1, show_progress=False, resume=True)
+    assert len(_records(out)) == 2 and _records(out)[0] == first[0]

@@ -89,10 +89,15 @@ def test_a_collection_resumes_with_the_demonstrations_it_kept(small_dataset, tmp
     assert not (out / PARTIAL_DIR).exists()
     other = CollectionPlan(frequencies_hz=(0.6,), heights_m=(0.10,), repeats=1, seed=3)
     save_dataset(out / PARTIAL_DIR, [episodes[0]], {"plan": _plan_record(plan, short)})
-    with pytest.raises(ValueError, match="another plan; run without --resume"):
+    before = open_dataset(out).load_all()
+    with pytest.raises(ValueError, match=r"kept 1 finished demonstration in .*; pass --resume"):
+        collect_to_directory(out, plan, short, workers=1, show_progress=False)  # not --resume
+    assert open_dataset(out / PARTIAL_DIR).load_all() == [episodes[0]]  # nothing deleted
+    assert open_dataset(out).load_all() == before
+    with pytest.raises(ValueError, match=r"another plan; remove .*partial to start over"):
         collect_to_directory(out, other, short, workers=1, show_progress=False, resume=True)
     beat = replace(short, operator=replace(short.operator, pace="beat"))  # another operator
-    with pytest.raises(ValueError, match="another plan; run without --resume"):
+    with pytest.raises(ValueError, match=r"another plan; remove .*partial to start over"):
         collect_to_directory(out, plan, beat, workers=1, show_progress=False, resume=True)
 
 

@@ -8,8 +8,6 @@ leader during teleoperation, a learned model during autonomous operation.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from vfil.control.joint import GravityFn, JointController, JointGains, JointState
@@ -44,7 +42,7 @@ class BilateralController:
         """
         j = self.joints
         j.observe(angles_rad)
-        return j.command_into(j.four_channel_into(*self._other))
+        return self._track(*self._other)
 
     def observe(self, angles_rad: np.ndarray) -> None:
         """The first half of :meth:`step_into`: both arms' observers from their angles (rad);
@@ -53,8 +51,7 @@ class BilateralController:
 
     def command_tracking(self) -> np.ndarray:
         """The second half of :meth:`step_into`: each arm tracks the other; torques (N·m)."""
-        j = self.joints
-        return j.command_into(j.four_channel_into(*self._other))
+        return self._track(*self._other)
 
     def command_follower_toward(self, reference: JointState) -> np.ndarray:
         """Torques (N·m) with the follower tracking ``reference`` in place of the leader (a
@@ -63,7 +60,15 @@ class BilateralController:
         theta, omega, tau = self._reference
         theta[0], omega[0], tau[0] = j.theta[1], j.omega[1], j.tau_res[1]
         theta[1], omega[1], tau[1] = reference.theta, reference.omega, reference.tau
-        return j.command_into(j.four_channel_into(theta, omega, tau))
+        return self._track(theta, omega, tau)
+
+    def _track(self, theta: np.ndarray, omega: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """Both arms' law and saturated torques (N·m) in one pass; a non-finite θ̈_ref goes
+        through as before (NaN torques, which the servos refuse)."""
+        j = self.joints
+        if not j.track_into(theta, omega, tau):
+            j.command_into(j.acceleration_ref)
+        return j.tau_ref
 
     def step(
         self, theta_leader_rad: np.ndarray, theta_follower_rad: np.ndarray
@@ -111,11 +116,13 @@ class FollowerController:
         any state changes.
         """
         j = self.joints
-        acc = j.four_channel_into(leader.theta, leader.omega, leader.tau)
-        # Any non-finite input makes θ̈_ref non-finite, so one sum screens all three arrays.
-        if not math.isfinite(np.add.reduce(acc, axis=None)):
+        theta, omega, tau = leader.theta, leader.omega, leader.tau
+        if theta.ndim == 1:  # (n,) views as (1, n) rows
+            theta, omega, tau = theta[None], omega[None], tau[None]
+        # Any non-finite input makes θ̈_ref non-finite: τ_ref is then left as it was.
+        if not j.track_into(theta, omega, tau):
             _check_finite(leader)
-        j.command_into(acc)
+            j.command_into(j.acceleration_ref)  # non-finite only through the controller's own state
         return self._torque
 
     def command(self, leader: JointState) -> np.ndarray:

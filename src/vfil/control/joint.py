@@ -24,6 +24,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from vfil import jit
+from vfil.control import kernels
+
 #: Gravity torque (N·m) of angles (rad), shape (rows, n_joints) in and out. An object that also
 #: has ``into(theta, out)`` (as :class:`vfil.robot.dynamics.GravityModel`) is asked to write into
 #: the controller's buffer instead, with the same numbers.
@@ -172,6 +175,31 @@ class JointController:
             theta = theta.reshape(self.theta.shape)
         if not self._initialised:
             self._initialise(theta)
+        if jit.ENABLED:
+            # The same arithmetic as below in two compiled passes around NumPy's tanh.
+            kernels.velocity_update(
+                theta, self.theta, self.omega, self._a_v, self._b_v, self._inv_vscale, self._tmp
+            )
+            np.tanh(self._tmp, out=self._tmp)
+            model = self._model
+            if self._gravity_into is not None:
+                self._gravity_into(self.theta, model)
+            else:
+                np.copyto(model, self._gravity(self.theta))
+            kernels.observers(
+                self.omega,
+                self.tau_ref,
+                model,
+                self._tmp,
+                self._obs_gain,
+                self._obs_blend,
+                self._viscous,
+                self._coulomb,
+                self._filters,
+                self._estimates,
+                self._gain_omega,
+            )
+            return self.state
         omega, tmp, model = self.omega, self._tmp, self._model
         # Pseudo-derivative: ω ← a·ω + (1−a)/T·Δθ.
         np.subtract(theta, self.theta, out=tmp)
@@ -200,6 +228,39 @@ class JointController:
         self._filters += inputs
         np.subtract(self._filters, gain_omega, out=self._estimates)
         return self.state
+
+    @property
+    def acceleration_ref(self) -> np.ndarray:
+        """θ̈_ref (rad/s²) of the last :meth:`four_channel_into` or :meth:`track_into` (a buffer)."""
+        return self._acc
+
+    def track_into(self, theta_ref: np.ndarray, omega_ref: np.ndarray, tau_ref: np.ndarray) -> bool:
+        """:meth:`four_channel_into` then, only if every θ̈_ref is finite, :meth:`command_into`:
+        the 500 Hz path in one pass. References are (rows, n) arrays (rad, rad/s, N·m); returns
+        whether τ_ref was written (θ̈_ref is in :attr:`_acc` either way)."""
+        if jit.ENABLED:
+            return kernels.track(
+                theta_ref,
+                omega_ref,
+                tau_ref,
+                self.theta,
+                self.omega,
+                self.tau_res,
+                self.tau_dis,
+                self._half_kp,
+                self._half_kd,
+                self._half_kf_over_J,
+                self._J,
+                self._limit,
+                self._neg_limit,
+                self._acc,
+                self.tau_ref,
+            )
+        acc = self.four_channel_into(theta_ref, omega_ref, tau_ref)
+        if not math.isfinite(np.add.reduce(acc, axis=None)):
+            return False
+        self.command_into(acc)
+        return True
 
     def command_into(self, acceleration_ref: np.ndarray) -> np.ndarray:
         """τ_ref = J_n·θ̈_ref + τ̂_dis, saturated (N·m), written into :attr:`tau_ref` (returned).

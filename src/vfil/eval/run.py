@@ -44,7 +44,11 @@ def run_evaluation(
     if sources.dataset is not None and not (sources.dataset / "dataset.json").is_file():
         raise FileNotFoundError(f"{sources.dataset}: no dataset here (expected dataset.json)")
     check_cells(plan.specs(), sources)
-    done = _finished_trials(out, plan, _setup(sources, config)) if resume else {}
+    if resume:
+        done = _finished_trials(out, plan, _setup(sources, config))
+    else:
+        done = {}
+        _refuse_over_kept_work(out)
     sources = sources.with_measured_leads(plan.specs(), config)  # recorded in settings.json
     out.mkdir(parents=True, exist_ok=True)
     if not resume:  # a fresh run supersedes an earlier one: its records go before its traces
@@ -157,6 +161,22 @@ def _setup(sources: Sources, config: TrialConfig) -> dict[str, object]:
             value = str(value)
         out[key] = value
     return json.loads(json.dumps({"sources": out, **_trial_settings(config)}))
+
+
+def _refuse_over_kept_work(out: Path) -> None:
+    """A fresh evaluation must not delete the trials an interrupted one (settings.json still
+    "complete": false) recorded; over a finished evaluation it runs and supersedes it."""
+    try:
+        settings = json.loads((out / "settings.json").read_text())
+        kept = len(json.loads((out / "results.json").read_text()))
+    except (OSError, ValueError):
+        return  # nothing readable to keep
+    if isinstance(settings, dict) and settings.get("complete") is False and kept:
+        raise ValueError(
+            f"{out}: an interrupted evaluation recorded {kept} finished "
+            f"trial{'s' if kept != 1 else ''} there; pass --resume to keep them and run only "
+            f"the others, or remove {out / 'results.json'} to start over"
+        )
 
 
 def _finished_trials(

@@ -10,6 +10,8 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
+from vfil import jit
+from vfil.robot import kernels
 from vfil.robot.crane_x7 import CONTROLLED_JOINTS, N_CONTROLLED, ArmParameters
 from vfil.robot.scene import single_arm_mjcf
 
@@ -68,6 +70,13 @@ class GravityModel:
         qadr, finger_q, dofadr, finger_dof, finger_load = self._by_rows[k]
         m, d, bias = self._model, self._data, self._bias
         qpos = d.qpos
+        if jit.ENABLED:
+            kernels.gravity_scatter(theta_rad, qpos, qadr, finger_q)
+            mujoco.mj_kinematics(m, d)
+            mujoco.mj_comPos(m, d)
+            mujoco.mj_rne(m, d, 0, bias)
+            kernels.gravity_gather(bias, dofadr, finger_dof, out)
+            return out
         qpos[qadr] = theta_rad
         qpos[finger_q] = theta_rad[:, -1]
         mujoco.mj_kinematics(m, d)

@@ -16,6 +16,8 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
+from vfil import jit
+from vfil.robot import kernels
 from vfil.robot.crane_x7 import CONTROLLED_JOINTS, N_CONTROLLED, ArmParameters
 from vfil.robot.interface import Arm, ArmPair, UnsafeCommandError
 from vfil.robot.scene import (
@@ -238,6 +240,7 @@ class BilateralSim(ArmPair):
         self._qpos = self.data.qpos
         self._ctrl = self.data.ctrl[: n_arms * N_CONTROLLED].reshape(shape)
         self._command = np.zeros(shape)
+        self._no_noise = np.zeros(shape)  # what the servo kernel reads when there is no noise
         self.applied_torque_nm = np.zeros(shape)
         self._holding = np.zeros(n_arms, dtype=bool)
         self._any_holding = False
@@ -334,11 +337,14 @@ class BilateralSim(ArmPair):
             raise ValueError(
                 f"torque commands have shape {torque_nm.shape}, expected {self._command.shape}"
             )
-        if math.isfinite(np.add.reduce(torque_nm, axis=None)):
+        if jit.ENABLED:
+            if kernels.copy_if_finite(torque_nm, self._command):
+                return
+        elif math.isfinite(np.add.reduce(torque_nm, axis=None)):
             np.copyto(self._command, torque_nm)
-        else:  # find the arm, refuse it, as the per-arm calls would
-            for arm in range(self._n_arms):
-                self._set_command(arm, torque_nm[arm])
+            return
+        for arm in range(self._n_arms):  # find the arm, refuse it, as the per-arm calls would
+            self._set_command(arm, torque_nm[arm])
 
     def _release_hold(self, arm: int) -> None:
         self._holding[arm] = False
@@ -395,14 +401,31 @@ class BilateralSim(ArmPair):
 
     def step(self) -> None:
         """Advances the world one control period with the torques held (zero-order hold)."""
-        np.copyto(self._ctrl, self._servo_torques())
+        if jit.ENABLED and not self._any_holding:
+            noise = self._next_noise() if self._noise_std else self._no_noise
+            kernels.servo_torques(
+                self._command,
+                self._inv_lsb,
+                self._lsb,
+                self._quantize_torque,
+                noise,
+                bool(self._noise_std),
+                self._neg_limits2,
+                self._limits2,
+                self.applied_torque_nm,
+                self._ctrl,
+            )
+        else:
+            np.copyto(self._ctrl, self._servo_torques())
         mujoco.mj_step(self.model, self.data, nstep=self._substeps)
         self._steps += 1
-        if not math.isfinite(np.add.reduce(self._qpos)):
-            raise FloatingPointError(
-                f"simulation diverged at t={self.time_s:.3f} s (non-finite state)"
-            )
-        self._read_encoders()
+        if jit.ENABLED:
+            if kernels.read_encoders(self._qpos, self._qadr, self._counts_per_rad, self._encoders):
+                return
+        elif math.isfinite(np.add.reduce(self._qpos)):
+            self._read_encoders()
+            return
+        raise FloatingPointError(f"simulation diverged at t={self.time_s:.3f} s (non-finite state)")
 
     # --- external forces (the operator's hand, test loads) ------------------------------
     def apply_joint_torques(self, arm: Arm, torque_nm: np.ndarray) -> None:

@@ -140,7 +140,11 @@ def collect_to_directory(
     start = time.perf_counter()
     partial = Path(out) / PARTIAL_DIR
     config = config or CollectionConfig()
-    done = _partial_demonstrations(partial, plan, config) if resume else {}
+    if resume:
+        done = _partial_demonstrations(partial, plan, config)
+    else:
+        done = {}
+        _refuse_over_kept_work(partial)
     if not done:
         shutil.rmtree(partial, ignore_errors=True)
         save_dataset(partial, [], manifest_extra={"plan": _plan_record(plan, config)})
@@ -197,6 +201,22 @@ def _plan_record(plan: CollectionPlan, config: CollectionConfig) -> dict[str, ob
     }
 
 
+def _refuse_over_kept_work(partial: Path) -> None:
+    """A fresh collection must not delete the demonstrations an interrupted one kept."""
+    if not (partial / "dataset.json").is_file():
+        return
+    try:
+        kept = len(open_dataset(partial))
+    except (OSError, ValueError):
+        return  # unreadable leftovers hold nothing to keep
+    if kept:
+        raise ValueError(
+            f"{partial.parent}: an interrupted collection kept {kept} finished "
+            f"demonstration{'s' if kept != 1 else ''} in {partial}; pass --resume to keep them "
+            f"and collect only the others, or remove {partial} to start over"
+        )
+
+
 def _partial_demonstrations(
     partial: Path, plan: CollectionPlan, config: CollectionConfig
 ) -> dict[int, Episode]:
@@ -206,8 +226,8 @@ def _partial_demonstrations(
     index = open_dataset(partial)
     if dict(index.extra).get("plan") != _plan_record(plan, config):
         raise ValueError(
-            f"{partial}: an interrupted collection of another plan; run without --resume to "
-            "start over"
+            f"{partial}: an interrupted collection of another plan; remove {partial} to start "
+            "over (its demonstrations are then lost)"
         )
     by_seed = {spec.seed: i for i, spec in enumerate(plan.specs())}
     done: dict[int, Episode] = {}
