@@ -100,8 +100,12 @@ def _gravity(rig: Rig, steps: int) -> float:
 
 
 def _hold_leader() -> PlaybackLeader:
-    hold = np.zeros((2, 7))
-    return PlaybackLeader(hold, hold, hold, 500.0, 0.6)
+    """The follower commanded to stay at the trials' start pose, at rest (a leader commanding
+    the zero pose would be held, then stopped, by the safety supervisor: no loop to time)."""
+    rig = Rig(trial_rig_config(TrialSpec("vfil", 0.10, 0.6, 0, 1), TrialConfig()))
+    still = np.tile(rig.sim.encoder_angles_rad[-1], (2, 1))
+    rest = np.zeros((2, 7))
+    return PlaybackLeader(still, rest, rest, 500.0, 0.6)
 
 
 def _autonomous_sites(steps: int) -> dict[str, float]:
@@ -139,6 +143,8 @@ def _autonomous_loop(steps: int) -> tuple[float, float]:
     rig = Rig(trial_rig_config(TrialSpec("vfil", 0.10, 0.6, 0, 1), TrialConfig()))
     loop = AutonomousLoop(rig.sim, rig.follower_controller(), _hold_leader())
     stats = loop.run(steps)
+    if stats.failure is not None or stats.control_steps < steps:
+        raise SystemExit(f"the autonomous loop stopped early: {stats.failure}")
     return stats.wall_time_s / steps * 1e6, _physics(rig, steps)
 
 

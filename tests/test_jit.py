@@ -8,8 +8,8 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from test_rig_fast_path import drive
 
+from test_rig_fast_path import drive
 from vfil import jit
 from vfil.control.joint import JointController, JointState
 from vfil.rig import Rig
@@ -114,6 +114,7 @@ def test_the_simulator_kernels_match_numpy_with_holds_noise_and_refusals(paths, 
         config = replace(config, sensors=replace(config.sensors, torque_lsb_nm=(0.0,) * 7))
     commands = np.random.default_rng(2).normal(0.0, 3.0, (30, 2, 7))  # some past the limits
     commands[12, 1, 2] = np.nan
+    commands[20, 0] = 1e308  # finite, but their sum overflows: refused by the NumPy check
 
     def run():
         sim = BilateralSim(config)
@@ -129,7 +130,8 @@ def test_the_simulator_kernels_match_numpy_with_holds_noise_and_refusals(paths, 
 
     slow, fast = paths(run)
     assert slow == fast
-    assert any(isinstance(r, str) for r in fast)
+    refusals = [r for r in fast if isinstance(r, str)]
+    assert any("non-finite" in r for r in refusals) and any("overflows" in r for r in refusals)
 
 
 def test_a_diverging_world_stops_on_both_paths(paths):

@@ -10,8 +10,14 @@ import numpy as np
 
 from vfil.jit import njit
 
+_PLAIN = 1e300
+"""Values up to this size cannot overflow the NumPy path's sums (a few dozen terms): the
+kernels answer for them, and hand anything larger or non-finite back to the NumPy check (which
+then decides exactly as before: NaN, ±inf, or a finite sum that overflows)."""
+
 __all__ = [
     "copy_if_finite",
+    "copy_row_if_finite",
     "gravity_gather",
     "gravity_scatter",
     "read_encoders",
@@ -23,10 +29,11 @@ __all__ = [
 def read_encoders(
     qpos: np.ndarray, qadr: np.ndarray, counts_per_rad: float, out: np.ndarray
 ) -> bool:
-    """Whether the whole state ``qpos`` is finite; if so, the joints' angles ``qpos[qadr]``
-    (rad), quantized to ``counts_per_rad`` unless it is 0, into ``out`` (rows, n)."""
+    """Whether the whole state ``qpos`` is plainly finite (each |q| ≤ 1e300); if so, the
+    joints' angles ``qpos[qadr]`` (rad), quantized to ``counts_per_rad`` unless it is 0, into
+    ``out`` (rows, n)."""
     for i in range(qpos.shape[0]):
-        if not np.isfinite(qpos[i]):
+        if not abs(qpos[i]) <= _PLAIN:  # NaN fails too
             return False
     rows, n = qadr.shape
     for r in range(rows):
@@ -40,15 +47,27 @@ def read_encoders(
 
 @njit(cache=True, nogil=True)
 def copy_if_finite(source: np.ndarray, target: np.ndarray) -> bool:
-    """Copies (rows, n) ``source`` into ``target`` if every value is finite; returns whether."""
+    """Copies (rows, n) ``source`` into ``target`` if every |value| ≤ 1e300; returns whether."""
     rows, n = source.shape
     for r in range(rows):
         for j in range(n):
-            if not np.isfinite(source[r, j]):
+            if not abs(source[r, j]) <= _PLAIN:
                 return False
     for r in range(rows):
         for j in range(n):
             target[r, j] = source[r, j]
+    return True
+
+
+@njit(cache=True, nogil=True)
+def copy_row_if_finite(source: np.ndarray, target: np.ndarray, row: int) -> bool:
+    """Copies (n,) ``source`` into ``target[row]`` if every |value| ≤ 1e300; returns whether."""
+    n = source.shape[0]
+    for j in range(n):
+        if not abs(source[j]) <= _PLAIN:
+            return False
+    for j in range(n):
+        target[row, j] = source[j]
     return True
 
 

@@ -323,6 +323,8 @@ class BilateralSim(ArmPair):
                 f"{self.arms[arm].name}: torque command has shape {tau.shape}, expected "
                 f"({N_CONTROLLED},)"
             )
+        if jit.ENABLED and kernels.copy_row_if_finite(tau, self._command, arm):
+            return
         if not math.isfinite(np.add.reduce(tau)):  # NaN and ±inf propagate through the sum
             self._refuse(arm, tau)
         self._command[arm] = tau
@@ -337,10 +339,9 @@ class BilateralSim(ArmPair):
             raise ValueError(
                 f"torque commands have shape {torque_nm.shape}, expected {self._command.shape}"
             )
-        if jit.ENABLED:
-            if kernels.copy_if_finite(torque_nm, self._command):
-                return
-        elif math.isfinite(np.add.reduce(torque_nm, axis=None)):
+        if jit.ENABLED and kernels.copy_if_finite(torque_nm, self._command):
+            return
+        if math.isfinite(np.add.reduce(torque_nm, axis=None)):
             np.copyto(self._command, torque_nm)
             return
         for arm in range(self._n_arms):  # find the arm, refuse it, as the per-arm calls would
@@ -419,10 +420,11 @@ class BilateralSim(ArmPair):
             np.copyto(self._ctrl, self._servo_torques())
         mujoco.mj_step(self.model, self.data, nstep=self._substeps)
         self._steps += 1
-        if jit.ENABLED:
-            if kernels.read_encoders(self._qpos, self._qadr, self._counts_per_rad, self._encoders):
-                return
-        elif math.isfinite(np.add.reduce(self._qpos)):
+        if jit.ENABLED and kernels.read_encoders(
+            self._qpos, self._qadr, self._counts_per_rad, self._encoders
+        ):
+            return
+        if math.isfinite(np.add.reduce(self._qpos)):
             self._read_encoders()
             return
         raise FloatingPointError(f"simulation diverged at t={self.time_s:.3f} s (non-finite state)")
