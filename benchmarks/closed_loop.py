@@ -1,6 +1,7 @@
 """Real-time factor of one autonomous trial (model + control + physics) at each commanded label.
 
-Run: python benchmarks/closed_loop.py [--seconds 10] [--checkpoint RUN/best] [--threaded]
+Run: python benchmarks/closed_loop.py [--seconds 10] [--checkpoint RUN/best]
+     [--paper-checkpoint RUN/best] [--threaded] [--numpy]
 For the paper (8 x 200) and quick model sizes, runs the follower-only world with the model as
 leader (VFIL timing) and prints simulated seconds per wall second, the model steps taken and
 the time per control step; the model-free loop (the follower holding still) and the physics
@@ -86,6 +87,12 @@ def main() -> None:
         default=None,
         help="a trained checkpoint to use for the quick size",
     )
+    parser.add_argument(
+        "--paper-checkpoint",
+        type=Path,
+        default=None,
+        help="a trained checkpoint to use for the paper size (8 x 200)",
+    )
     parser.add_argument("--threaded", action="store_true", help="model on its own thread")
     parser.add_argument("--numpy", action="store_true", help="without the compiled kernels")
     args = parser.parse_args()
@@ -109,7 +116,7 @@ def main() -> None:
         f"{rtf / physics:15.2f}"
     )
     for preset in ("quick", "paper"):
-        ck = args.checkpoint if preset == "quick" else None
+        ck = args.checkpoint if preset == "quick" else args.paper_checkpoint
         policy = _policy(preset, ck)
         for f in (0.2, 0.6, 1.0, 1.4):
             leader = ModelLeader(policy, "vfil", f, threaded=args.threaded)
