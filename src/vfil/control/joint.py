@@ -237,7 +237,7 @@ class JointController:
     def track_into(self, theta_ref: np.ndarray, omega_ref: np.ndarray, tau_ref: np.ndarray) -> bool:
         """:meth:`four_channel_into` then, only if every θ̈_ref is finite, :meth:`command_into`:
         the 500 Hz path in one pass. References are (rows, n) arrays (rad, rad/s, N·m); returns
-        whether τ_ref was written (θ̈_ref is in :attr:`_acc` either way)."""
+        whether τ_ref was written (θ̈_ref is in :attr:`acceleration_ref` either way)."""
         if jit.ENABLED:
             return kernels.track(
                 theta_ref,
