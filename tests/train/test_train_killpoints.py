@@ -22,7 +22,7 @@ CONFIGS = {
     1: smoke_config(max_epochs=1, patience=1, val_demos=2, snapshot_every=1),
     3: smoke_config(max_epochs=3, patience=3, val_demos=2, snapshot_every=1),
 }
-"""One epoch (every file's first commit) by default; three (the rewrites in place) opt-in."""
+"""One epoch: every file's first commit; three: the rewrites in place too (slow layer)."""
 CONFIG = CONFIGS[1]  # the model shapes are the same in both
 
 
@@ -62,10 +62,16 @@ def data(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 @pytest.mark.parametrize(
-    "epochs", [1, pytest.param(3, marks=pytest.mark.slow)], ids=["1-epoch", "3-epochs"]
+    ("epochs", "stride"),
+    [
+        (1, 3),  # default layer: every third write point of one epoch, both moments
+        pytest.param(1, 1, marks=pytest.mark.slow),
+        pytest.param(3, 1, marks=pytest.mark.slow),
+    ],
+    ids=["1-epoch-every-third", "1-epoch", "3-epochs"],
 )
 def test_a_training_run_killed_at_any_write_point_is_loadable_and_resumes_bit_identically(
-    data: Path, tmp_path: Path, epochs: int
+    data: Path, tmp_path: Path, epochs: int, stride: int
 ) -> None:
     config = CONFIGS[epochs]
     reference, run = tmp_path / "reference", tmp_path / "run"
@@ -79,7 +85,7 @@ def test_a_training_run_killed_at_any_write_point_is_loadable_and_resumes_bit_id
     assert n >= 7 * epochs  # run.json; per epoch best, snapshot, last (3), loss.csv, loss.png
     shutil.rmtree(run)
     want_best, want_last = _tensors(reference, "best"), _tensors(reference, "last")
-    for k in range(1, n + 1):
+    for k in range(1, n + 1, stride):
         for moment in ("before", "after"):
             shutil.rmtree(run, ignore_errors=True)
             run_killed_at(job, k, moment)
