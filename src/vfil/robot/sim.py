@@ -241,6 +241,7 @@ class BilateralSim(ArmPair):
         self._ctrl = self.data.ctrl[: n_arms * N_CONTROLLED].reshape(shape)
         self._command = np.zeros(shape)
         self._no_noise = np.zeros(shape)  # what the servo kernel reads when there is no noise
+        self._add_noise = bool(self._noise_std)
         self.applied_torque_nm = np.zeros(shape)
         self._holding = np.zeros(n_arms, dtype=bool)
         self._any_holding = False
@@ -403,14 +404,14 @@ class BilateralSim(ArmPair):
     def step(self) -> None:
         """Advances the world one control period with the torques held (zero-order hold)."""
         if jit.ENABLED and not self._any_holding:
-            noise = self._next_noise() if self._noise_std else self._no_noise
+            noise = self._next_noise() if self._add_noise else self._no_noise
             kernels.servo_torques(
                 self._command,
                 self._inv_lsb,
                 self._lsb,
                 self._quantize_torque,
                 noise,
-                bool(self._noise_std),
+                self._add_noise,
                 self._neg_limits2,
                 self._limits2,
                 self.applied_torque_nm,
