@@ -91,7 +91,158 @@ def _cmd_bilateral_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_arms_options(parser: argparse.ArgumentParser, *, leader: bool) -> None:
+    """--robot, the ports, --emulate, --baud and --seconds: where collect/evaluate run."""
+    parser.add_argument(
+        "--robot",
+        choices=("sim", "dynamixel"),
+        default="sim",
+        help="sim: the simulated arms (default); dynamixel: real CRANE-X7 arms over their "
+        "serial ports, one demonstration or trial after another (docs/real_arms.md)",
+    )
+    if leader:
+        parser.add_argument("--leader", default=None, help="dynamixel: the leader's serial port")
+    parser.add_argument("--follower", default=None, help="dynamixel: the follower's serial port")
+    parser.add_argument(
+        "--emulate",
+        action="store_true",
+        help="dynamixel: emulated servos instead of ports (no person, no board: for trying "
+        "the commands and for the tests)",
+    )
+    parser.add_argument(
+        "--baud", type=int, default=3_000_000, help="dynamixel: bus baud rate (default 3000000)"
+    )
+    parser.add_argument(
+        "--seconds",
+        type=_positive_float,
+        default=40.0,
+        help="dynamixel: length of each demonstration or trial in s (default 40)",
+    )
+
+
+def _refuse_sim_only(args: argparse.Namespace, **defaults: object) -> None:
+    """Options that only the simulator has are refused on real arms, not silently ignored."""
+    given = [k for k, v in defaults.items() if getattr(args, k) != v]
+    if given:
+        flags = ", ".join("--" + k.replace("_", "-") for k in given)
+        raise ValueError(f"{flags}: only for --robot sim")
+
+
+def _refuse_arms_only(args: argparse.Namespace) -> None:
+    """Ports and --emulate mean real arms: refused with --robot sim rather than ignored."""
+    given = [f for f in ("leader", "follower") if getattr(args, f, None) is not None]
+    given += ["emulate"] if args.emulate else []
+    if given:
+        flags = ", ".join(f"--{f}" for f in given)
+        raise ValueError(f"{flags}: only with --robot dynamixel")
+
+
+def _ask(prompt: str) -> str:
+    """One line from the experimenter (EOF: an empty answer)."""
+    try:
+        return input(prompt).strip().lower()
+    except EOFError:
+        return ""
+
+
+def _arms_control(emulate: bool):  # -> ControlConfig
+    """The controller on arms: the emulated servos have no gravity to compensate and move
+    the arm's own nominal inertia (which the controller then takes as its model)."""
+    from vfil.rig import ControlConfig
+
+    if emulate:
+        return ControlConfig(gravity_mass_scale=0.0, nominal_inertia=None)
+    return ControlConfig()
+
+
+def _collect_on_arms(args: argparse.Namespace) -> int:
+    from vfil.robot.clock import SimulatedClock, WallClock
+    from vfil.robot.dynamixel import BusError, DynamixelConfig, SafetyStop
+    from vfil.robot.dynamixel_check import open_pair
+    from vfil.tasks.wiping import START_POSE_RAD
+    from vfil.teleop.arms import (
+        ArmsRecording,
+        EmulatedWipingHand,
+        record_session,
+        still_to_record,
+    )
+    from vfil.teleop.collect import CollectionPlan, parse_list
+
+    _refuse_sim_only(args, workers=None, operator_pace="natural", resume=False)
+    plan = CollectionPlan(
+        frequencies_hz=parse_list(args.frequencies, "frequencies"),
+        heights_m=parse_list(args.heights_cm, "heights-cm", scale=0.01),
+        repeats=args.repeats,
+        seed=args.seed,
+    )
+    recordings = [
+        ArmsRecording(s.f_label_hz, s.board_height_m, args.seconds, args.lead_in)
+        for s in plan.specs()
+    ]
+    out = Path(args.out)
+    todo = still_to_record(out, recordings)
+    if not todo:
+        print(f"{out} already holds every demonstration of the plan")
+        return 0
+    if not args.emulate and args.leader is None:
+        raise ValueError("teleoperation needs the leader arm: give --leader PORT")
+    pair, buses = open_pair(
+        args.follower,
+        "emulated" if args.emulate else args.leader,
+        DynamixelConfig(baudrate=args.baud),
+        emulate=args.emulate,
+        pose_rad=START_POSE_RAD,
+    )
+
+    def before(i: int, recording: ArmsRecording) -> None:
+        what = (
+            f"demonstration {i}/{len(todo)}: {recording.f_label_hz:g} Hz "
+            f"({recording.bpm:g} bpm), board at {recording.board_height_m * 100:g} cm"
+        )
+        if args.emulate:
+            print(f"{what} (emulated hand)", file=sys.stderr)
+        else:
+            _ask(
+                f"{what}: set the board, put the eraser, take the leader; Enter starts "
+                f"{recording.lead_in_s:g} s to approach and grasp, then the metronome "
+                "(Ctrl-C stops, torque off) "
+            )
+
+    def beat(b: int, t: float) -> None:
+        print("\a" if b % 2 == 0 else ".", end="", file=sys.stderr, flush=True)
+
+    try:
+        with output_lock(out, "collect"), pair:
+            count = record_session(
+                out,
+                pair,
+                recordings,
+                SimulatedClock if args.emulate else WallClock,
+                control=_arms_control(args.emulate),
+                seed=args.seed,
+                before=before,
+                hand_for=(lambda r: EmulatedWipingHand(buses[0].servos[2], r))
+                if args.emulate
+                else None,
+                metronome=None if args.emulate else beat,
+                extra={
+                    "robot": "dynamixel-emulated" if args.emulate else "dynamixel",
+                    "leader_port": str(args.leader),
+                    "follower_port": str(args.follower),
+                },
+                log=lambda line: print(f"\n{line}", file=sys.stderr),
+            )
+    except (BusError, SafetyStop) as exc:
+        print(f"vfil collect: stopped (torque off): {exc}", file=sys.stderr)
+        return 1
+    print(f"{out}: {count} episodes")
+    return 0
+
+
 def _cmd_collect(args: argparse.Namespace) -> int:
+    if args.robot == "dynamixel":
+        return _collect_on_arms(args)
+    _refuse_arms_only(args)
     from vfil.teleop.collect import CollectionPlan, collect_to_directory, parse_list
     from vfil.teleop.demonstration import CollectionConfig
     from vfil.teleop.operator import OperatorConfig
@@ -173,6 +324,66 @@ def resolve_checkpoint(run: str) -> Path:
     )
 
 
+def _evaluate_on_arms(args: argparse.Namespace, plan, sources) -> int:
+    from vfil.eval.arms import ArmsSession, evaluate_on_arms
+    from vfil.robot.clock import WallClock
+    from vfil.robot.dynamixel import BusError, DynamixelConfig, SafetyStop
+    from vfil.robot.dynamixel_check import open_pair
+    from vfil.tasks.wiping import START_POSE_RAD
+
+    _refuse_sim_only(args, workers=None, ray=None, eraser="felt")
+    seconds = args.seconds
+    session = ArmsSession(
+        duration_s=seconds,
+        to_start_s=min(3.0, seconds),
+        measure_from_s=min(15.0, seconds / 2),
+        control=_arms_control(args.emulate),
+    )
+    pair, _ = open_pair(
+        args.follower,
+        None,
+        DynamixelConfig(baudrate=args.baud),
+        emulate=args.emulate,
+        pose_rad=START_POSE_RAD,
+    )
+    interactive = not args.emulate
+
+    def before(spec) -> None:
+        if interactive:
+            _ask(
+                f"trial {spec.name}: board at {spec.height_m * 100:g} cm, eraser in place, "
+                "arm clear; Enter starts "
+            )
+
+    def judge(spec, result) -> bool | None:
+        while True:
+            answer = _ask(f"{spec.name}: did it keep the eraser on the board and wipe? [y/n/s] ")
+            if answer in ("y", "n", "s", ""):
+                return None if answer in ("s", "") else answer == "y"
+
+    out = Path(args.out)
+    try:
+        with output_lock(out, "evaluate"), pair:
+            results = evaluate_on_arms(
+                out,
+                pair,
+                plan,
+                sources,
+                session,
+                clock_factory=None if args.emulate else WallClock,
+                judge=judge if args.judge == "ask" and interactive else None,
+                before_trial=before,
+                resume=args.resume,
+                log=lambda line: print(line, file=sys.stderr),
+            )
+    except (BusError, SafetyStop, RuntimeError) as exc:
+        print(f"vfil evaluate: stopped (torque off): {exc}", file=sys.stderr)
+        return 1
+    print((out / "table.md").read_text())
+    print(f"{len(results)} trials on arms; results in {out / 'results.json'}")
+    return 0
+
+
 def _cmd_evaluate(args: argparse.Namespace) -> int:
     from vfil.eval.protocol import EvaluationPlan, Sources
     from vfil.eval.run import run_evaluation
@@ -204,6 +415,10 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         runtime=_runtime_from_args(args),
         lag_cache=Path(args.lag_cache) if args.lag_cache else out / "tracking_lag.json",
     )
+    if args.robot == "dynamixel":
+        sources = replace(sources, threaded_model=not args.emulate or args.threaded)
+        return _evaluate_on_arms(args, plan, sources)
+    _refuse_arms_only(args)
     config = TrialConfig()
     if args.eraser != config.rig.sim.scene.eraser_contact:
         sim = config.rig.sim
@@ -519,10 +734,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     col = sub.add_parser(
         "collect",
-        help="teleoperate the paper's 18 demonstrations with the operator model",
+        help="teleoperate the paper's 18 demonstrations with the operator model (or on real arms)",
         description="Runs the operator model through 4-channel bilateral control: by default 3 "
         "demonstrations at each of 0.4, 0.6, 0.8 Hz and each of 10 and 15 cm (18 in all), "
-        "40 s each, in parallel over the cores, and writes a validated dataset directory.",
+        "40 s each, in parallel over the cores, and writes a validated dataset directory. With "
+        "--robot dynamixel a person teleoperates real arms instead, one demonstration after "
+        "another in time with a metronome, each appended to OUT as it ends (no ground truth).",
     )
     col.add_argument(
         "--out",
@@ -558,6 +775,14 @@ def build_parser() -> argparse.ArgumentParser:
         "finished (OUT/.partial) and collect only the others",
     )
     col.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_arms_options(col, leader=True)
+    col.add_argument(
+        "--lead-in",
+        type=float,
+        default=8.0,
+        help="dynamixel: seconds to approach, press and grasp before the metronome starts "
+        "(default 8)",
+    )
     col.set_defaults(func=_cmd_collect)
 
     ins = sub.add_parser(
@@ -592,7 +817,8 @@ def build_parser() -> argparse.ArgumentParser:
         "each commanded frequency and board height, in parallel, and writes results.json "
         "(one record per trial), table.md (Table I's layout per method), frequencies_*.png "
         "(achieved against commanded frequency) and traces/ (to recompute every figure). "
-        "Methods without a source (--vfil, --cfil, --data) are skipped.",
+        "Methods without a source (--vfil, --cfil, --data) are skipped. With --robot dynamixel "
+        "the trials run on a real follower one after another, the experimenter judging each.",
     )
     ev.add_argument(
         "--vfil", default=None, help="VFIL training run (RUN, RUN/best or RUN/selected)"
@@ -642,6 +868,14 @@ def build_parser() -> argparse.ArgumentParser:
         "and traces/) and run only the others",
     )
     ev.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_arms_options(ev, leader=False)
+    ev.add_argument(
+        "--judge",
+        choices=("ask", "none"),
+        default="ask",
+        help="dynamixel: ask the experimenter after each trial whether it succeeded (default), "
+        "or record no verdict (an emulated bus never asks)",
+    )
     ev.set_defaults(func=_cmd_evaluate)
 
     sw = sub.add_parser(

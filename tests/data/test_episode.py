@@ -391,3 +391,15 @@ def test_any_non_finite_value_is_found(n: int, row: st.DataObject, bad: float) -
     kw[name] = arr
     with pytest.raises(DatasetError, match=rf"channel '{name}' .* at sample {i}, column {j}$"):
         Episode(**kw)
+
+
+def test_ground_truth_is_optional_but_must_be_ground_truth_when_given() -> None:
+    """None is an episode recorded on real arms; anything else than a GroundTruth is refused."""
+    kw = make_kwargs(n=20)
+    ep = Episode(**{**kw, "ground_truth": None})
+    assert not ep.has_ground_truth and make_episode(20).has_ground_truth
+    assert ep != Episode(**kw)
+    with pytest.raises(DatasetError, match="no ground-truth channel 'hand_position'"):
+        ep.channel("hand_position")
+    with pytest.raises(DatasetError, match="must be a GroundTruth or None, got dict"):
+        Episode(**{**kw, "ground_truth": {"contact": np.zeros(20, bool)}})

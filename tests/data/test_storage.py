@@ -48,6 +48,8 @@ CHANNEL_PATHS = {
     "contact": "ground_truth/contact",
     "hand_position": "ground_truth/hand_position",
 }
+PINNED_DIGEST = "63e959a7b434e50c0007861cc0dce66cd649f6b00198d68eaea3f1b7555fc5ba"
+"""episode_digest(make_episode(n=8, seed=1)) as computed before ground truth became optional."""
 FUZZ = settings(
     max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
 )
@@ -368,6 +370,83 @@ def test_missing_ground_truth_group(saved: tuple[Path, Episode]) -> None:
         del f["ground_truth"]
     with pytest.raises(MissingChannelError, match="missing channel 'contact'"):
         load_episode(path)
+
+
+# ---------------------------------------------------- recorded on real arms (no ground truth)
+
+
+@pytest.fixture
+def saved_on_arms(tmp_path: Path) -> tuple[Path, Episode]:
+    """An episode without ground truth (as real arms record it) saved to tmp_path/arms.h5."""
+    ep = make_episode(n=40).replace(ground_truth=None)
+    path = tmp_path / "arms.h5"
+    save_episode(path, ep)
+    return path, ep
+
+
+def test_episode_without_ground_truth_round_trips(saved_on_arms: tuple[Path, Episode]) -> None:
+    """No ground_truth group on disk, the root attribute says so, and it loads bit-exact."""
+    path, ep = saved_on_arms
+    with h5py.File(path, "r") as f:
+        assert "ground_truth" not in f
+        assert f.attrs["ground_truth"].decode() == "none"
+    loaded = load_episode(path)
+    assert loaded.ground_truth is None and not loaded.has_ground_truth
+    assert loaded == ep
+    for name in ARM_CHANNELS:
+        assert loaded.channel(name).tobytes() == ep.channel(name).tobytes()
+    with pytest.raises(DatasetError, match="no ground-truth channel 'contact'"):
+        loaded.channel("contact")
+    # the same arm channels with ground truth hash differently: presence is part of the digest
+    assert episode_digest(ep) != episode_digest(make_episode(n=40))
+
+
+def test_simulated_digest_is_unchanged_by_the_optional_ground_truth() -> None:
+    """Files written before ground truth became optional still verify: the digest of an episode
+    with ground truth is computed exactly as before (pinned)."""
+    ep = make_episode(n=8, seed=1)
+    assert episode_digest(ep) == PINNED_DIGEST
+
+
+def test_ground_truth_dropped_from_a_simulated_file_is_corrupt(
+    saved: tuple[Path, Episode],
+) -> None:
+    """Deleting the group and marking the file as recorded on arms does not pass the digest."""
+    path, _ = saved
+    with h5py.File(path, "r+") as f:
+        del f["ground_truth"]
+        f.attrs["ground_truth"] = np.bytes_(b"none")
+    with pytest.raises(CorruptFileError, match="content digest mismatch"):
+        load_episode(path)
+
+
+def test_ground_truth_added_to_an_arms_file_is_corrupt(
+    saved_on_arms: tuple[Path, Episode],
+) -> None:
+    """A ground_truth group in a file that says it has none is refused, naming the conflict."""
+    path, _ = saved_on_arms
+    with h5py.File(path, "r+") as f:
+        f.create_group("ground_truth")
+    with pytest.raises(CorruptFileError, match="holds no ground truth but has"):
+        load_episode(path)
+
+
+def test_bad_ground_truth_marker_is_named(saved_on_arms: tuple[Path, Episode]) -> None:
+    path, _ = saved_on_arms
+    with h5py.File(path, "r+") as f:
+        f.attrs["ground_truth"] = np.bytes_(b"maybe")
+    with pytest.raises(DatasetError, match="root attribute 'ground_truth' is 'maybe'"):
+        load_episode(path)
+
+
+def test_dataset_mixes_simulated_and_arms_episodes(tmp_path: Path) -> None:
+    """A dataset directory holds both kinds; each loads as it was saved."""
+    sim, arms = make_episode(n=30, seed=2), make_episode(n=30, seed=3).replace(ground_truth=None)
+    append_episode(tmp_path / "ds", sim)
+    append_episode(tmp_path / "ds", arms)
+    loaded = load_dataset(tmp_path / "ds")
+    assert [e.has_ground_truth for e in loaded] == [True, False]
+    assert loaded == [sim, arms]
 
 
 @pytest.mark.parametrize(

@@ -200,3 +200,21 @@ def test_cli_export_then_import(demos, tmp_path, capsys):
     assert load_dataset(tmp_path / "b") == load_dataset(demos)
     assert main(["import", str(tmp_path / "missing"), "--out", str(tmp_path / "c")]) == 2
     assert "no LeRobot info.json here" in capsys.readouterr().err
+
+
+def test_an_episode_recorded_on_arms_round_trips_without_ground_truth(demos, tmp_path):
+    """No ground-truth columns in the export; the import gives the episode back without
+    ground truth, bit-identical. Mixed with simulated episodes, the export is refused."""
+    from vfil.data import save_dataset
+
+    arms = [e.replace(ground_truth=None) for e in load_dataset(demos)]
+    save_dataset(tmp_path / "arms", arms)
+    info = export_lerobot(tmp_path / "arms", tmp_path / "lerobot")
+    assert not any(name.startswith("ground_truth.") for name in info["features"])
+    assert info["vfil"]["ground_truth"] is False
+    back = import_lerobot(tmp_path / "lerobot", tmp_path / "back")
+    assert back == arms and all(e.ground_truth is None for e in back)
+    assert [episode_digest(e) for e in back] == [episode_digest(e) for e in arms]
+    save_dataset(tmp_path / "mixed", [*load_dataset(demos), *arms])
+    with pytest.raises(ValueError, match="mix simulated ones"):
+        export_lerobot(tmp_path / "mixed", tmp_path / "lerobot2")

@@ -6,7 +6,7 @@ import torch
 
 from vfil.control.joint import JointState
 from vfil.model import F2FL, ChannelScaler, ModelConfig, StepPolicy
-from vfil.runtime.leaders import ModelLeader, PlaybackLeader, PolicyError
+from vfil.runtime.leaders import ModelLeader, PlaybackLeader, PolicyError, PoseLeader
 
 
 class Recording:
@@ -218,3 +218,28 @@ def test_ramp_without_waiting_holds_while_the_model_is_late_then_joins_its_ramp(
         assert leader.late_model_steps == 0
     finally:
         leader.close()
+
+
+def test_pose_leader_reaches_the_pose_at_rest_along_minimum_jerk() -> None:
+    """θ goes from the follower's angles to the pose in exactly ``duration_s``, ω is its
+    derivative (zero at both ends), no force, and the pose is held after."""
+    start = np.linspace(-0.5, 0.5, 7)
+    pose = np.array([0.0, -0.0104, -1.7048, 0.0, -1.4263, 0.0, 0.3])
+    leader = PoseLeader(pose, duration_s=1.0, control_period_s=0.002)
+    leader.start(JointState(start, np.zeros(7), np.zeros(7)))
+    states = [leader.command(k, None) for k in range(0, 601)]  # type: ignore[arg-type]
+    theta = np.array([s.theta for s in states])
+    omega = np.array([s.omega for s in states])
+    np.testing.assert_array_equal(theta[0], start)
+    np.testing.assert_allclose(theta[500], pose, atol=1e-15)
+    np.testing.assert_array_equal(theta[600], theta[500])
+    assert np.abs(omega[[0, 500, 600]]).max() == 0.0
+    numeric = np.gradient(theta, 0.002, axis=0)[1:499]
+    np.testing.assert_allclose(omega[1:499], numeric, atol=1e-4 * np.abs(pose - start).max())
+    # the minimum-jerk peak speed: 1.875 × distance / duration, at half time
+    np.testing.assert_allclose(omega[250], 1.875 * (pose - start), rtol=1e-12)
+    assert all(not s.tau.any() for s in states)
+    with pytest.raises(ValueError, match="7 finite angles"):
+        PoseLeader(np.zeros(6))
+    with pytest.raises(ValueError, match="duration_s=0"):
+        PoseLeader(pose, duration_s=0)

@@ -431,8 +431,9 @@ class Episode:
     """(n, n_joints) follower angular velocity (pseudo-derivative), rad/s."""
     follower_tau: np.ndarray
     """(n, n_joints) follower torque (reaction-force-observer estimate), N m."""
-    ground_truth: GroundTruth
-    """Simulator ground truth (contact, hand position), never a model input."""
+    ground_truth: GroundTruth | None
+    """Simulator ground truth (contact, hand position), never a model input; None for an
+    episode recorded on real arms, where there is none."""
     meta: EpisodeMeta
     """Label, board height, seed, phases and free metadata."""
 
@@ -446,9 +447,10 @@ class Episode:
         object.__setattr__(self, "joint_names", tuple(names))
         for name in ARM_CHANNELS:
             object.__setattr__(self, name, _float_array(name, getattr(self, name)))
-        if not isinstance(self.ground_truth, GroundTruth):
+        if self.ground_truth is not None and not isinstance(self.ground_truth, GroundTruth):
             raise DatasetError(
-                f"ground_truth must be a GroundTruth, got {type(self.ground_truth).__name__}"
+                "ground_truth must be a GroundTruth or None, got "
+                f"{type(self.ground_truth).__name__}"
             )
         if not isinstance(self.meta, EpisodeMeta):
             raise DatasetError(f"meta must be an EpisodeMeta, got {type(self.meta).__name__}")
@@ -478,7 +480,8 @@ class Episode:
             raise DatasetError("episode has no samples (channel 'leader_theta' is empty)")
         for name in ARM_CHANNELS:
             _check_array(name, getattr(self, name), (n, self.n_joints), np.float64)
-        self.ground_truth.validate(n)
+        if self.ground_truth is not None:
+            self.ground_truth.validate(n)
         self.meta.validate(n)
 
     # ------------------------------------------------------------------ accessors
@@ -517,9 +520,17 @@ class Episode:
         """Array of any arm or ground-truth channel by name (see CHANNEL_UNITS for units)."""
         if name in ARM_CHANNELS:
             return getattr(self, name)
-        if name in GROUND_TRUTH_CHANNELS:
-            return getattr(self.ground_truth, name)
+        if name in (*GROUND_TRUTH_CHANNELS, *OPTIONAL_GROUND_TRUTH_CHANNELS):
+            value = None if self.ground_truth is None else getattr(self.ground_truth, name)
+            if value is None:
+                raise DatasetError(f"this episode has no ground-truth channel {name!r}")
+            return value
         raise ValueError(f"unknown channel {name!r}; expected one of {tuple(CHANNEL_UNITS)}")
+
+    @property
+    def has_ground_truth(self) -> bool:
+        """Recorded in the simulator (True) or on real arms, without ground truth (False)."""
+        return self.ground_truth is not None
 
     def phase(self, name: str) -> slice:
         """Sample slice [start, stop) of a named phase, for indexing the channel arrays."""

@@ -13,7 +13,10 @@ Episode file layout (``schema = "vfil.episode"``, ``schema_version = 1``)
     ``content_sha256`` (see :func:`episode_digest`) and ``writer`` (informational).
     Datasets ``/leader_theta`` ... ``/follower_tau`` ((n, n_joints) float64) and
     ``/ground_truth/contact`` ((n,) uint8 0/1) and ``/ground_truth/hand_position`` ((n, 3) float64),
-    each with a ``units`` and a ``dims`` attribute, chunked along time, fletcher32-checksummed.
+    or, for an episode recorded on real arms, no ``/ground_truth`` group and the root attribute
+    ``ground_truth = "none"`` (then part of the digest, so that neither can be dropped alone),
+    each channel with a ``units`` and a ``dims`` attribute, chunked along time,
+    fletcher32-checksummed.
 
 Integrity, in layers
     1. fletcher32 on every data chunk (checked by HDF5 before decompression);
@@ -88,6 +91,9 @@ Compression = Literal["gzip"] | None
 _LIBVER = ("v110", "v110")
 _CHUNK_ROWS = 4096  # 4096 samples x 7 joints x 8 B = 229 kB chunks (8.2 s at 500 Hz)
 _GT_GROUP = "ground_truth"
+_NO_GROUND_TRUTH = "none"
+"""Value of the root ``ground_truth`` attribute of an episode recorded without ground truth
+(on real arms); a file without the attribute must hold the ``/ground_truth`` group."""
 _DIMS = {
     "arm": "sample,joint",
     "contact": "sample",
@@ -117,6 +123,8 @@ def episode_digest(episode: Episode) -> str:
         "n_samples": episode.n_samples,
         "meta": episode.meta.to_dict(),
     }
+    if episode.ground_truth is None:  # only then: the digests of simulated files stay as they were
+        header["ground_truth"] = None
     blob = json.dumps(
         header, sort_keys=True, separators=(",", ":"), ensure_ascii=True, allow_nan=False
     ).encode("ascii")
@@ -134,6 +142,8 @@ def _canonical_arrays(episode: Episode) -> list[tuple[str, np.ndarray]]:
     """Every channel as stored on disk: little-endian float64, contact as uint8."""
     arrays = [(name, np.ascontiguousarray(getattr(episode, name), "<f8")) for name in ARM_CHANNELS]
     gt = episode.ground_truth
+    if gt is None:
+        return arrays
     arrays.append(("contact", np.ascontiguousarray(gt.contact, "|u1")))
     arrays.append(("hand_position", np.ascontiguousarray(gt.hand_position, "<f8")))
     for name in gt.present_optional():  # absent optional channels change no digest
@@ -221,6 +231,8 @@ def _write_h5_to(target: io.BytesIO, episode: Episode, compression: Compression)
         a.create("seed", np.int64(meta.seed))
         _str_attr(a, "phases", _json({k: [s, e] for k, (s, e) in meta.phases.items()}))
         _str_attr(a, "extra", _json(dict(meta.extra)))
+        if episode.ground_truth is None:
+            _str_attr(a, _GT_GROUP, _NO_GROUND_TRUTH)
         _str_attr(a, "content_sha256", episode_digest(episode))
         _str_attr(
             a,
@@ -230,9 +242,12 @@ def _write_h5_to(target: io.BytesIO, episode: Episode, compression: Compression)
         arrays = dict(_canonical_arrays(episode))
         for name in ARM_CHANNELS:
             _write_dataset(f, name, arrays[name], CHANNEL_UNITS[name], _DIMS["arm"], compression)
-        gt = f.create_group(_GT_GROUP)
-        for name in ("contact", "hand_position", *episode.ground_truth.present_optional()):
-            _write_dataset(gt, name, arrays[name], CHANNEL_UNITS[name], _DIMS[name], compression)
+        if episode.ground_truth is not None:
+            gt = f.create_group(_GT_GROUP)
+            for name in ("contact", "hand_position", *episode.ground_truth.present_optional()):
+                _write_dataset(
+                    gt, name, arrays[name], CHANNEL_UNITS[name], _DIMS[name], compression
+                )
         f.flush()
 
 
@@ -430,6 +445,23 @@ def _read_episode(f: h5py.File) -> Episode:
     n = first_shape[0] if len(first_shape) >= 1 else 0
     arm_shape = (n, len(joint_names))
     arrays = {name: _read_channel(f, name, name, arm_shape, "f") for name in ARM_CHANNELS}
+    with _guard("root attribute 'ground_truth'"):
+        marked_none = _GT_GROUP in f.attrs
+    if marked_none:
+        if _attr_str(f, _GT_GROUP) != _NO_GROUND_TRUTH:
+            raise DatasetError(
+                f"root attribute 'ground_truth' is {_attr_str(f, _GT_GROUP)!r}, "
+                f"expected {_NO_GROUND_TRUTH!r}"
+            )
+        with _guard("group 'ground_truth'"):
+            if f.id.links.exists(_GT_GROUP.encode()):
+                raise CorruptFileError(
+                    "the file says it holds no ground truth but has a 'ground_truth' group"
+                )
+        episode = Episode(
+            sample_rate_hz=rate, joint_names=joint_names, ground_truth=None, meta=meta, **arrays
+        )
+        return _verified(episode, stored_digest)
     contact = _read_channel(f, "contact", f"{_GT_GROUP}/contact", (n,), "biu")
     hand = _read_channel(f, "hand_position", f"{_GT_GROUP}/hand_position", (n, 3), "f")
     optional = {}
@@ -448,6 +480,11 @@ def _read_episode(f: h5py.File) -> Episode:
         meta=meta,
         **arrays,
     )
+    return _verified(episode, stored_digest)
+
+
+def _verified(episode: Episode, stored_digest: str) -> Episode:
+    """The episode read, if its contents hash to the digest the file records."""
     actual_digest = episode_digest(episode)
     if actual_digest != stored_digest:
         raise CorruptFileError(

@@ -21,10 +21,13 @@ from pathlib import Path
 import numpy as np
 
 from vfil.control.joint import JointState
+from vfil.data import Episode
 from vfil.data.episode_file import episode_digest
 from vfil.eval.playback import playback_demonstration
 from vfil.eval.trial import TrialConfig, TrialSpec, trial_rig_config
 from vfil.rig import Rig, RigConfig
+from vfil.robot.clock import Clock
+from vfil.robot.interface import ArmPair
 from vfil.runtime.latency import LagCache, lag_key, motion_joints, tracking_lag_s
 from vfil.runtime.leaders import PlaybackLeader
 from vfil.runtime.loop import AutonomousLoop
@@ -104,7 +107,58 @@ def follower_tracking_lag(
     )
     if cache is not None and (hit := cache.get(key)) is not None:
         return hit
-    control_period = rig_config.sim.control_period_s
+    rig = Rig(rig_config)
+    replay = replay_tracking_lag(
+        rig.sim, rig, demo, loop, f_label_hz, base_frequency_hz, measurement
+    )
+    if replay.failure is not None:
+        # The demonstration, time-scaled to this label, asks for more than the arm may do (the
+        # supervisor stopped it): there is no tracking to measure, so no lead is applied.
+        unmeasured = _lag_record(0.0, f_label_hz, height_m, [], [], key)
+        unmeasured["unmeasured"] = f"the replay at {f_label_hz:g} Hz stopped: {replay.failure}"
+        warnings.warn(
+            f"no tracking lag at {f_label_hz:g} Hz (the replay stopped: {replay.failure}); "
+            "its trials run without a lead",
+            RuntimeWarning,
+            stacklevel=2,
+        )
+        if cache is not None:
+            cache.put(key, unmeasured)
+        return unmeasured
+    record_out = _lag_record(
+        replay.lag_s, f_label_hz, height_m, list(replay.joints), list(replay.window_s), key
+    )
+    if cache is not None:
+        cache.put(key, record_out)
+    return record_out
+
+
+@dataclass(frozen=True)
+class ReplayLag:
+    """What one replay measured: the lag (s), its joints, its window (trial s), or why not."""
+
+    lag_s: float
+    joints: tuple[int, ...]
+    window_s: tuple[float, float]
+    failure: str | None = None
+
+
+def replay_tracking_lag(
+    robot: ArmPair,
+    rig: Rig,
+    demo: Episode,
+    loop: tuple[float, float],
+    f_label_hz: float,
+    base_frequency_hz: float = BASE_FREQUENCY_HZ,
+    measurement: LagMeasurement | None = None,
+    clock: Clock | None = None,
+) -> ReplayLag:
+    """Replays the demonstration's leader, time-scaled to ``f_label_hz``, on ``robot``'s
+    follower (a simulated one, or real arms on a wall ``clock``) and measures how far the
+    follower's encoders lag the commanded angles over ``measurement.strokes`` strokes of the
+    wiping loop (``loop``: recording s)."""
+    measurement = measurement or LagMeasurement()
+    control_period = robot.control_period_s
     speed = f_label_hz / base_frequency_hz
     start_s = loop[0] / speed  # trial time of the window (s)
     stop_s = (loop[0] + measurement.strokes / base_frequency_hz) / speed
@@ -120,7 +174,6 @@ def follower_tracking_lag(
         control_period_s=control_period,
         loop_s=loop,
     )
-    rig = Rig(rig_config)
     commanded = np.zeros((n, demo.leader_theta.shape[1]))
     measured = np.zeros_like(commanded)
 
@@ -128,21 +181,12 @@ def follower_tracking_lag(
         commanded[k] = command.theta
         measured[k] = state.theta  # the encoders read at the start of step k
 
-    stats = AutonomousLoop(rig.sim, rig.follower_controller(), leader).run(n, on_step=record)
+    stats = AutonomousLoop(robot, rig.follower_controller(), leader).run(
+        n, on_step=record, clock=clock
+    )
+    window_s = (round(float(start_s), 4), round(float(stop_s), 4))
     if stats.failure is not None:
-        # The demonstration, time-scaled to this label, asks for more than the arm may do (the
-        # supervisor stopped it): there is no tracking to measure, so no lead is applied.
-        unmeasured = _lag_record(0.0, f_label_hz, height_m, [], [], key)
-        unmeasured["unmeasured"] = f"the replay at {f_label_hz:g} Hz stopped: {stats.failure}"
-        warnings.warn(
-            f"no tracking lag at {f_label_hz:g} Hz (the replay stopped: {stats.failure}); "
-            "its trials run without a lead",
-            RuntimeWarning,
-            stacklevel=2,
-        )
-        if cache is not None:
-            cache.put(key, unmeasured)
-        return unmeasured
+        return ReplayLag(0.0, (), window_s, stats.failure)
     margin = round(measurement.max_lag_s / control_period)
     window = slice(max(first - margin, 0), n)  # the margin lets the reference shift in the record
     joints = motion_joints(commanded[first:], measurement.joint_fraction)
@@ -152,11 +196,7 @@ def follower_tracking_lag(
         control_period,
         measurement.max_lag_s,
     )
-    window_s = [round(float(start_s), 4), round(float(stop_s), 4)]
-    record_out = _lag_record(lag, f_label_hz, height_m, list(joints), window_s, key)
-    if cache is not None:
-        cache.put(key, record_out)
-    return record_out
+    return ReplayLag(lag, joints, window_s)
 
 
 def _lag_record(

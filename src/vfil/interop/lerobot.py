@@ -405,6 +405,7 @@ def export_lerobot(
         "recording_rate_hz": cfg.sample_rate_hz,
         "manifest_extra": dict(index.extra),
         "source_episodes": len(demos),
+        "ground_truth": all(ep.has_ground_truth for ep in demos),
     }
     _replace_directory(
         Path(out), lambda tmp: _write_directory(tmp, episodes, fps, vfil_info, joints, file_size_mb)
@@ -513,11 +514,13 @@ def read_lerobot_episodes(root: str | os.PathLike[str]) -> tuple[list[Episode], 
             if name in part.column_names
             and name not in ("ground_truth.contact", "ground_truth.hand_position")
         }
-        ground_truth = GroundTruth(
-            contact=_numpy(part, "ground_truth.contact", path).astype(bool),
-            hand_position=_numpy(part, "ground_truth.hand_position", path),
-            **optional,
-        )
+        ground_truth = None  # recorded on real arms: info.json says there are no such columns
+        if vfil_info.get("ground_truth", True):
+            ground_truth = GroundTruth(
+                contact=_numpy(part, "ground_truth.contact", path).astype(bool),
+                hand_position=_numpy(part, "ground_truth.hand_position", path),
+                **optional,
+            )
         phases = {k: tuple(v) for k, v in json.loads(row["vfil/phases"]).items()}
         meta = EpisodeMeta(
             f_label_hz=row["f_label_hz"],

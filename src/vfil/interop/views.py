@@ -99,6 +99,12 @@ def export_episodes(
         raise ValueError(f"view {view!r}: expected one of {', '.join(VIEWS)}")
     cfg = config or NormalizationConfig()
     out: list[ExportEpisode] = []
+    episodes = list(episodes)
+    if view == "recorded" and len({ep.has_ground_truth for ep in episodes}) > 1:
+        raise ValueError(
+            "the episodes mix simulated ones (with ground truth) and ones recorded on real arms "
+            "(without): their recorded view has different columns; export them apart"
+        )
     for i, ep in enumerate(episodes):
         _check_joints(ep, i)
         follower = np.concatenate(ep.arm("follower"), axis=1)
@@ -106,12 +112,12 @@ def export_episodes(
         meta = ep.meta
         if view == "recorded":
             gt = ep.ground_truth
-            frames = {
-                "ground_truth.contact": gt.contact,
-                "ground_truth.hand_position": gt.hand_position,
-            }
-            for name in gt.present_optional():
-                frames[f"ground_truth.{name}"] = getattr(gt, name)
+            frames = {}
+            if gt is not None:  # recorded on real arms: no ground-truth columns
+                frames["ground_truth.contact"] = gt.contact
+                frames["ground_truth.hand_position"] = gt.hand_position
+                for name in gt.present_optional():
+                    frames[f"ground_truth.{name}"] = getattr(gt, name)
             out.append(
                 ExportEpisode(
                     state=follower,

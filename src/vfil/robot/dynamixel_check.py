@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -26,17 +26,21 @@ from vfil.robot.crane_x7 import CONTROLLED_JOINTS
 from vfil.robot.dynamixel import DynamixelArm, DynamixelConfig, DynamixelPair
 from vfil.robot.servo_emulator import EmulatedBus, EmulatedPort, crane_x7_bus
 
-__all__ = ["CHECK_TORQUE_FRACTION", "emulated_pair", "format_arm", "run_check"]
+__all__ = ["CHECK_TORQUE_FRACTION", "emulated_pair", "format_arm", "open_pair", "run_check"]
 
 #: The conformance check's torque limits, as a fraction of the normal ones.
 CHECK_TORQUE_FRACTION = 0.3
 
 
 def emulated_pair(
-    config: DynamixelConfig | None = None, *, leader: bool = True
+    config: DynamixelConfig | None = None,
+    *,
+    leader: bool = True,
+    pose_rad: Sequence[float] | None = None,
 ) -> tuple[DynamixelPair, list[EmulatedBus], Callable[[], float]]:
     """A :class:`DynamixelPair` on emulated buses whose servos run on the pair's time;
-    returns the pair, its buses (leader first) and the pair's bus time (s) as a clock."""
+    returns the pair, its buses (leader first) and the pair's bus time (s) as a clock.
+    ``pose_rad``: where the controlled joints rest at the start (rad; default all 0)."""
     cfg = config or DynamixelConfig()
     arm = cfg.arm
     holder: list[DynamixelPair] = []
@@ -50,10 +54,35 @@ def emulated_pair(
         )
         for _ in range(2 if leader else 1)
     ]
+    if pose_rad is not None:
+        for bus in buses:
+            for dxl_id, angle in zip(dt.CRANE_X7_SERVOS.controlled_ids, pose_rad, strict=True):
+                servo = bus.servos[dxl_id]
+                servo.theta = float(angle)
+                servo.advance(0.0)
     ports = [EmulatedPort(bus, f"emulated-{k}") for k, bus in enumerate(buses)]
     pair = DynamixelPair(ports[-1], ports[0] if leader else None, cfg)
     holder.append(pair)
     return pair, buses, lambda: max(b.wire_time_s for b in buses)
+
+
+def open_pair(
+    follower_port: str | None,
+    leader_port: str | None,
+    config: DynamixelConfig | None = None,
+    *,
+    emulate: bool = False,
+    pose_rad: Sequence[float] | None = None,
+) -> tuple[DynamixelPair, list[EmulatedBus]]:
+    """The pair ``vfil collect`` / ``vfil evaluate --robot dynamixel`` run on (not connected
+    yet): on the two ports, or with ``emulate`` on emulated buses (no leader unless
+    ``leader_port`` is given) whose servos rest at ``pose_rad``; the buses are [] on hardware."""
+    if emulate:
+        pair, buses, _ = emulated_pair(config, leader=leader_port is not None, pose_rad=pose_rad)
+        return pair, buses
+    if follower_port is None:
+        raise ValueError("give --follower PORT (and --leader PORT for teleoperation), or --emulate")
+    return DynamixelPair(follower_port, leader_port, config or DynamixelConfig()), []
 
 
 def format_arm(arm: DynamixelArm) -> list[str]:

@@ -492,3 +492,38 @@ class PlaybackLeader:
 
     def close(self) -> None:
         """Nothing to release."""
+
+
+@dataclass
+class PoseLeader:
+    """Brings the follower from where it stands to ``pose_rad`` (rad, (7,)) in ``duration_s``
+    along a minimum-jerk path (no force), then holds it there: how a trial on real arms starts
+    from the trials' start pose, which a simulated trial is simply placed in."""
+
+    pose_rad: np.ndarray
+    duration_s: float = 3.0
+    control_period_s: float = CONTROL_PERIOD_S
+
+    def __post_init__(self) -> None:
+        pose = np.asarray(self.pose_rad, dtype=float).reshape(-1)
+        if pose.shape != (N_JOINTS,) or not np.isfinite(pose).all():
+            raise ValueError(f"pose_rad: expected {N_JOINTS} finite angles (rad)")
+        if not (math.isfinite(self.duration_s) and self.duration_s > 0):
+            raise ValueError(f"duration_s={self.duration_s!r}: must be > 0 s")
+        self.pose_rad = pose
+        self._from = pose.copy()
+
+    def start(self, follower: JointState) -> None:
+        """The path starts at the follower's present angles."""
+        self._from = np.array(follower.theta, dtype=float).reshape(-1)
+
+    def command(self, control_step: int, follower: JointState) -> JointState:
+        """θ(s) = θ0 + (θ1 − θ0)(10s³ − 15s⁴ + 6s⁵), s = t / duration, ω its derivative."""
+        s = min(control_step * self.control_period_s / self.duration_s, 1.0)
+        shape = s**3 * (10 - 15 * s + 6 * s * s)
+        rate = 30 * s * s * (1 - s) ** 2 / self.duration_s  # d shape / dt, 1/s
+        span = self.pose_rad - self._from
+        return JointState(self._from + shape * span, rate * span, np.zeros(N_JOINTS))
+
+    def close(self) -> None:
+        """Nothing to release."""

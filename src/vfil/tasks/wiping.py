@@ -45,6 +45,7 @@ from vfil.atomic import write_bytes_atomically
 from vfil.data import Episode
 from vfil.rig import RigConfig
 from vfil.robot.crane_x7 import N_CONTROLLED
+from vfil.robot.dynamics import Kinematics
 from vfil.robot.sim import BilateralSim
 from vfil.tasks.measures import (
     ContactCriterion,
@@ -69,6 +70,7 @@ __all__ = [
     "TraceRecorder",
     "TrialTrace",
     "WipingTask",
+    "follower_hand_positions",
 ]
 
 #: Start pose: hand pointing down, palm 27 cm above the floor, 25 cm in front (rad).
@@ -150,6 +152,16 @@ class Arrangement:
 
     rig: RigConfig
     eraser_xy_m: tuple[float, float]
+
+
+def follower_hand_positions(theta_rad: np.ndarray) -> np.ndarray:
+    """Hand (palm centre) positions (m), (n, 3), of the CRANE-X7 at joint angles (rad),
+    (n, 7), by forward kinematics in the arm's base frame."""
+    kinematics = Kinematics()
+    out = np.empty((len(theta_rad), 3))
+    for k, theta in enumerate(theta_rad):
+        out[k] = kinematics.tool_pose(theta)[0]
+    return out
 
 
 @dataclass(frozen=True)
@@ -318,11 +330,14 @@ class WipingTask:
             raise ValueError("episode has no 'press' phase: the success criterion needs its end")
         return min(phases["press"][1], episode.n_samples - 1)
 
-    def episode_contact(self, episode: Episode) -> ContactResult:
+    def episode_contact(self, episode: Episode) -> ContactResult | None:
         """The contact criterion from the end of the press on: force and felt gap where the
-        episode recorded them, else (an older recording) the contact flag over the same window."""
+        episode recorded them, else (an older recording) the contact flag over the same window;
+        None for an episode recorded on real arms (no ground truth: the experimenter judges)."""
         criterion = self.contact
         gt = episode.ground_truth
+        if gt is None:
+            return None
         if gt.eraser_normal_force is not None and gt.felt_gap is not None:
             off = criterion.off_board(gt.eraser_normal_force, gt.felt_gap)
         else:
@@ -336,8 +351,17 @@ class WipingTask:
         if "wipe" not in episode.meta.phases:
             return math.nan
         phase = episode.phase("wipe")
-        hand = episode.ground_truth.hand_position[phase, self.wiping_axis]
+        hand = self.episode_hand_position(episode, phase)[:, self.wiping_axis]
         return wiping_frequency(hand, episode.sample_rate_hz)
+
+    def episode_hand_position(self, episode: Episode, rows: slice = slice(None)) -> np.ndarray:
+        """The follower hand's (palm centre's) position (m), (n, 3), over ``rows``: the
+        simulator's ground truth where the episode has it, else the forward kinematics of the
+        follower's encoder angles in its base frame (the simulated follower's base is the world
+        origin, so both agree there to the encoder's resolution)."""
+        if episode.ground_truth is not None:
+            return episode.ground_truth.hand_position[rows]
+        return follower_hand_positions(episode.follower_theta[rows])
 
     def wiping_loop_s(self, episode: Episode) -> tuple[float, float]:
         """The stretch of a demonstration's wiping phase that playback repeats (recording s):

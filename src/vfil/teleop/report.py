@@ -33,7 +33,8 @@ class EpisodeSummary:
     seed: int
     samples: int
     duration_s: float
-    success: bool
+    success: bool | None
+    """Kept contact by the paper's criterion; None without ground truth (recorded on arms)."""
     first_loss_time_s: float | None
     measured_frequency_hz: float
     frequency_error_percent: float
@@ -62,8 +63,8 @@ def summarize(index: int, episode: Episode, task: WipingTask | None = None) -> E
         seed=episode.meta.seed,
         samples=episode.n_samples,
         duration_s=episode.duration_s,
-        success=result.kept,
-        first_loss_time_s=result.first_loss_time_s,
+        success=None if result is None else result.kept,
+        first_loss_time_s=None if result is None else result.first_loss_time_s,
         measured_frequency_hz=frequency,
         frequency_error_percent=100 * (frequency - label) / label,
         found_contact_height_m=None if found is None or float(found) < 0 else float(found),
@@ -76,6 +77,10 @@ def _seconds(value: float | None) -> str:
     return "-" if value is None else f"{value:.2f}"
 
 
+def _verdict(success: bool | None) -> str:
+    return "-" if success is None else ("yes" if success else "NO")
+
+
 def summaries_table(rows: list[EpisodeSummary]) -> str:
     """A plain-text table of episode summaries."""
     head = (
@@ -86,13 +91,17 @@ def summaries_table(rows: list[EpisodeSummary]) -> str:
     for r in rows:
         lines.append(
             f"{r.index:>3} {r.f_label_hz:>8.3g} {r.board_height_cm:>9.3g} {r.samples:>8d} "
-            f"{'yes' if r.success else 'NO':>8} {r.measured_frequency_hz:>11.4f} "
+            f"{_verdict(r.success):>8} {r.measured_frequency_hz:>11.4f} "
             f"{r.frequency_error_percent:>+8.2f} {r.seed:>11d} "
             f"{_seconds(r.wipe_start_s):>9} {_seconds(r.wipe_start_normalized_s):>7}"
         )
-    ok = sum(r.success for r in rows)
+    judged = [r for r in rows if r.success is not None]
+    ok = sum(bool(r.success) for r in judged)
+    unjudged = len(rows) - len(judged)
     lines.append(
-        f"{ok}/{len(rows)} succeed; worst frequency error "
+        f"{ok}/{len(judged)} succeed"
+        + (f" ({unjudged} recorded on arms, without ground truth: -)" if unjudged else "")
+        + "; worst frequency error "
         f"{max((abs(r.frequency_error_percent) for r in rows), default=0):.2f} %"
     )
     return "\n".join(lines)
@@ -157,10 +166,12 @@ def plot_episode(episode: Episode, path: Path) -> Path:
 
     ax = axes[2]
     _shade_phases(ax, episode)
-    hand = episode.ground_truth.hand_position
-    target = episode.ground_truth.operator_target
+    gt = episode.ground_truth
+    hand = WipingTask().episode_hand_position(episode)
+    target = None if gt is None else gt.operator_target
     board = episode.meta.board_height_m
-    ax.plot(time, hand[:, 2], lw=1.3, label="follower hand (palm) height")
+    source = "" if gt is not None else " (forward kinematics of the encoders)"
+    ax.plot(time, hand[:, 2], lw=1.3, label=f"follower hand (palm) height{source}")
     ax.axhline(board, color="k", lw=0.8, ls="-.", label="board surface")
     if target is not None:
         ax.plot(time, target[:, 2], lw=1.0, ls="--", label="operator's target height")
@@ -174,29 +185,32 @@ def plot_episode(episode: Episode, path: Path) -> Path:
             label="height where the operator felt contact",
         )
     ax.set_ylabel("z (m)")
-    ax.set_title(
-        f"Pressing: the operator's target sinks below the board ({board * 100:g} cm) while the "
-        f"hand rests on the eraser (contact felt at {found and float(found) * 100:.1f} cm)"
-    )
+    if target is not None:
+        ax.set_title(
+            f"Pressing: the operator's target sinks below the board ({board * 100:g} cm) while "
+            f"the hand rests on the eraser (contact felt at {found and float(found) * 100:.1f} cm)"
+        )
+    else:
+        ax.set_title(f"Pressing: the hand's height against the board ({board * 100:g} cm)")
     ax.legend(fontsize=7, loc="upper right")
 
     ax = axes[3]
     _shade_phases(ax, episode)
-    ax.plot(time, hand[:, WIPING_AXIS], lw=1.2, label="follower hand y (wiping axis)")
+    ax.plot(time, hand[:, WIPING_AXIS], lw=1.2, label=f"follower hand y (wiping axis){source}")
     if target is not None:
         ax.plot(time, target[:, WIPING_AXIS], lw=0.8, ls="--", label="operator's target y")
-    contact = episode.ground_truth.contact
-    ax.fill_between(
-        time,
-        -0.08,
-        -0.075,
-        where=contact,
-        color="tab:green",
-        step="mid",
-        label="eraser–board contact",
-    )
+    if gt is not None:
+        ax.fill_between(
+            time,
+            -0.08,
+            -0.075,
+            where=gt.contact,
+            color="tab:green",
+            step="mid",
+            label="eraser–board contact",
+        )
     ax.set_ylabel("y (m)")
-    ax.set_xlabel("time (s) — shading: settle, approach, press, grasp, wipe")
+    ax.set_xlabel(f"time (s) — shading: {', '.join(episode.meta.phases) or 'no phases'}")
     ax.set_title("Wiping: hand motion along the wiping axis, in time with the metronome")
     ax.legend(fontsize=7, loc="upper right")
     fig.tight_layout()
