@@ -397,8 +397,9 @@ def test_episode_without_ground_truth_round_trips(saved_on_arms: tuple[Path, Epi
         assert loaded.channel(name).tobytes() == ep.channel(name).tobytes()
     with pytest.raises(DatasetError, match="no ground-truth channel 'contact'"):
         loaded.channel("contact")
-    # the same arm channels with ground truth hash differently: presence is part of the digest
+    # the digest covers the arm channels only: the same ones with ground truth hash otherwise
     assert episode_digest(ep) != episode_digest(make_episode(n=40))
+    assert episode_digest(ep) == episode_digest(ep.replace(ground_truth=None))
 
 
 def test_simulated_digest_is_unchanged_by_the_optional_ground_truth() -> None:

@@ -14,7 +14,8 @@ Episode file layout (``schema = "vfil.episode"``, ``schema_version = 1``)
     Datasets ``/leader_theta`` ... ``/follower_tau`` ((n, n_joints) float64) and
     ``/ground_truth/contact`` ((n,) uint8 0/1) and ``/ground_truth/hand_position`` ((n, 3) float64),
     or, for an episode recorded on real arms, no ``/ground_truth`` group and the root attribute
-    ``ground_truth = "none"`` (then part of the digest, so that neither can be dropped alone),
+    ``ground_truth = "none"`` (a simulated file that loses its group fails its digest, which
+    covers the ground-truth arrays),
     each channel with a ``units`` and a ``dims`` attribute, chunked along time,
     fletcher32-checksummed.
 
@@ -123,8 +124,6 @@ def episode_digest(episode: Episode) -> str:
         "n_samples": episode.n_samples,
         "meta": episode.meta.to_dict(),
     }
-    if episode.ground_truth is None:  # only then: the digests of simulated files stay as they were
-        header["ground_truth"] = None
     blob = json.dumps(
         header, sort_keys=True, separators=(",", ":"), ensure_ascii=True, allow_nan=False
     ).encode("ascii")
