@@ -1,6 +1,7 @@
 """`vfil reproduce --preset smoke`: the whole pipeline, and the files and schema it writes."""
 
 import json
+from pathlib import Path
 
 import pytest
 
@@ -140,3 +141,28 @@ def test_reproduce_again_into_its_own_output_is_refused_before_it_touches_anythi
     assert err.count("\n") == 0 and "holds an earlier reproduction" in err
     assert {p: p.stat().st_mtime_ns for p in smoke_run.rglob("*") if p.is_file()} == before
     assert manifest.is_file()
+
+
+@pytest.mark.parametrize(
+    "changes",
+    [
+        {},
+        {"operator_pace": "beat"},
+        {"train_seeds": 3, "select": True, "seed": 7, "trials": 2, "preset": "smoke"},
+    ],
+)
+def test_the_reports_command_line_makes_the_same_run(tmp_path, changes):
+    """Parsed back by the CLI, the command the report prints gives every setting that changes
+    a result (a beat-paced campaign once printed a command without --operator-pace)."""
+    import shlex
+
+    from vfil.cli import build_parser
+    from vfil.reproduce import ReproduceConfig, reproduce_command
+
+    config = ReproduceConfig(out=tmp_path / "r", **changes)
+    argv = shlex.split(reproduce_command(config.out, config))
+    assert argv[:2] == ["vfil", "reproduce"]
+    args = build_parser().parse_args(argv[1:])
+    for name in ("preset", "seed", "trials", "train_seeds", "select", "operator_pace"):
+        assert getattr(args, name) == getattr(config, name), name
+    assert Path(args.out) == config.out

@@ -247,6 +247,19 @@ def reproduce(config: ReproduceConfig) -> Path:
     )
 
 
+def reproduce_command(out: Path, config: ReproduceConfig) -> str:
+    """The ``vfil reproduce`` command line that makes this run again (every option that
+    changes a result; --workers and --quiet change none)."""
+    flags = f" --train-seeds {config.train_seeds}" if config.train_seeds > 1 else ""
+    flags += " --select" if config.select else ""
+    if config.operator_pace != ReproduceConfig.operator_pace:
+        flags += f" --operator-pace {config.operator_pace}"
+    return (
+        f"vfil reproduce --out {out} --preset {config.preset} --seed {config.seed}"
+        f" --trials {config.trials}{flags}"
+    )
+
+
 def write_pooled(out: Path, by_seed: dict[int, list[TrialResult]], config: ReproduceConfig) -> Path:
     """eval/table.md, eval/statistics.json and eval/frequencies_*.png pooled over the seeds."""
     boot = {"resamples": config.bootstrap_resamples, "seed": config.bootstrap_seed}
@@ -409,8 +422,6 @@ def write_report(
     """DIR/report.md: Table I per method, the frequency plots, what the trials looked like,
     settings and timings."""
     table = (out / "eval" / "table.md").read_text()
-    flags = f" --train-seeds {config.train_seeds}" if config.train_seeds > 1 else ""
-    flags += " --select" if config.select else ""
     seeds_line = ""
     if config.train_seeds > 1:
         seeds_line = (
@@ -421,8 +432,7 @@ def write_report(
     lines = [
         "# vfil reproduce — report",
         "",
-        f"Command: `vfil reproduce --out {out} --preset {config.preset} --seed {config.seed}"
-        f" --trials {config.trials}{flags}`",
+        f"Command: `{reproduce_command(out, config)}`",
         "",
         f"Protocol: methods {', '.join(plan.methods)}; heights "
         f"{', '.join(f'{h * 100:g} cm' for h in plan.heights_m)}; labels "
