@@ -76,7 +76,7 @@ def test_the_lead_is_measured_on_the_arm(arms_demos) -> None:
     demo, loop = playback_demonstration(arms_demos, 0.15, 0.6)
     pair, _ = _follower()
     with pair:
-        replay = replay_tracking_lag(pair, Rig(pair, EMULATED_CONTROL), demo, loop, 1.0, 0.6)
+        replay = replay_tracking_lag(Rig(pair, EMULATED_CONTROL), demo, loop, 1.0, 0.6)
     assert replay.failure is None
     assert 0 in replay.joints
     assert 0.0 < replay.lag_s < 0.02

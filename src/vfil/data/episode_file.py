@@ -445,12 +445,12 @@ def _read_episode(f: h5py.File) -> Episode:
     arm_shape = (n, len(joint_names))
     arrays = {name: _read_channel(f, name, name, arm_shape, "f") for name in ARM_CHANNELS}
     with _guard("root attribute 'ground_truth'"):
-        marked_none = _GT_GROUP in f.attrs
-    if marked_none:
-        if _attr_str(f, _GT_GROUP) != _NO_GROUND_TRUTH:
+        marked = _GT_GROUP in f.attrs
+    if marked:
+        marker = _attr_str(f, _GT_GROUP)
+        if marker != _NO_GROUND_TRUTH:
             raise DatasetError(
-                f"root attribute 'ground_truth' is {_attr_str(f, _GT_GROUP)!r}, "
-                f"expected {_NO_GROUND_TRUTH!r}"
+                f"root attribute 'ground_truth' is {marker!r}, expected {_NO_GROUND_TRUTH!r}"
             )
         with _guard("group 'ground_truth'"):
             if f.id.links.exists(_GT_GROUP.encode()):

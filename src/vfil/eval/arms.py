@@ -117,6 +117,18 @@ def _finite_or_none(value: float) -> float | None:
     return float(value) if math.isfinite(value) else None
 
 
+def _move_to(
+    rig: Rig, pose_rad: np.ndarray, session: ArmsSession, clock: Clock | None
+) -> LoopStats:
+    """Brings ``rig``'s follower to ``pose_rad`` (rad) along ``session.to_start_s`` of
+    minimum-jerk path (:class:`~vfil.runtime.leaders.PoseLeader`)."""
+    period = rig.pair.control_period_s
+    to_pose = PoseLeader(np.asarray(pose_rad, dtype=float), session.to_start_s, period)
+    return AutonomousLoop(rig.pair, rig.follower_controller(), to_pose).run(
+        round(session.to_start_s / period), clock=clock, realtime=isinstance(clock, WallClock)
+    )
+
+
 def run_trial_on_arms(
     pair: ArmPair,
     leader: LeaderSource,
@@ -124,16 +136,12 @@ def run_trial_on_arms(
     session: ArmsSession,
     clock: Clock | None = None,
     lead_s: float = 0.0,
-) -> tuple[ArmsTrialResult, np.ndarray]:
+) -> ArmsTrialResult:
     """Brings the follower to the start pose, runs one trial with ``leader`` and measures it;
-    returns the record (not judged yet) and the follower's encoder angles (rad), (n, 7)."""
+    returns the record (not judged yet)."""
     rig = Rig(pair, session.control)
     period = pair.control_period_s
-    to_start = PoseLeader(np.array(START_POSE_RAD), session.to_start_s, period)
-    realtime = isinstance(clock, WallClock)  # then late model results count as overruns
-    moved = AutonomousLoop(pair, rig.follower_controller(), to_start).run(
-        round(session.to_start_s / period), clock=clock, realtime=realtime
-    )
+    moved = _move_to(rig, np.array(START_POSE_RAD), session, clock)
     n = round(session.duration_s / period)
     theta = np.full((n, len(START_POSE_RAD)), np.nan)
     stats: LoopStats = moved
@@ -143,9 +151,9 @@ def run_trial_on_arms(
         def record(k: int, state: JointState, command: JointState) -> None:
             theta[k] = state.theta
 
-        rig = Rig(pair, session.control)  # fresh observers from the start pose
+        # a fresh controller (observers) from the start pose; late model results are overruns
         stats = AutonomousLoop(pair, rig.follower_controller(), leader).run(
-            n, on_step=record, clock=clock, realtime=realtime
+            n, on_step=record, clock=clock, realtime=isinstance(clock, WallClock)
         )
     wall = time.perf_counter() - started
     first = round(session.measure_from_s / period)
@@ -156,7 +164,7 @@ def run_trial_on_arms(
         frequency = wiping_frequency(hand, 1.0 / period)
         amplitude = stroke_amplitude(hand, 1.0 / period)
     failure = stats.failure if moved.failure is None else f"moving to the start: {moved.failure}"
-    result = ArmsTrialResult(
+    return ArmsTrialResult(
         method=spec.method,
         height_cm=round(spec.height_m * 100, 6),
         f_label=spec.f_label_hz,
@@ -164,11 +172,7 @@ def run_trial_on_arms(
         success=None,
         achieved_frequency_hz=_finite_or_none(frequency),
         stroke_amplitude_m=_finite_or_none(amplitude),
-        frequency_error_percent=(
-            _finite_or_none(100 * (frequency / spec.f_label_hz - 1))
-            if math.isfinite(frequency)
-            else None
-        ),
+        frequency_error_percent=_finite_or_none(100 * (frequency / spec.f_label_hz - 1)),
         control_steps=stats.control_steps,
         model_steps=len(getattr(leader, "model_step_control_steps", [])),
         overruns=stats.overruns,
@@ -177,7 +181,6 @@ def run_trial_on_arms(
         wall_time_s=round(wall, 3),
         supervisor=None if stats.supervisor is None else stats.supervisor.to_dict(period),  # type: ignore[arg-type]
     )
-    return result, theta[: stats.control_steps]
 
 
 def _measure_leads_on_arms(
@@ -204,15 +207,8 @@ def _measure_leads_on_arms(
             demo_height = nearest_demonstrated_height(sources.dataset, h, f0)
             demo, loop = playback_demonstration(sources.dataset, demo_height, f0)
             rig = Rig(pair, session.control)
-            to_start = PoseLeader(
-                np.asarray(demo.follower_theta[0]), session.to_start_s, pair.control_period_s
-            )
-            AutonomousLoop(pair, rig.follower_controller(), to_start).run(
-                round(session.to_start_s / pair.control_period_s), clock=clock
-            )
-            replay = replay_tracking_lag(
-                pair, Rig(pair, session.control), demo, loop, f, f0, session.lag, clock
-            )
+            _move_to(rig, demo.follower_theta[0], session, clock)
+            replay = replay_tracking_lag(rig, demo, loop, f, f0, session.lag, clock)
             known[key] = replay.lag_s if replay.failure is None else 0.0
             why = "" if replay.failure is None else f" (replay stopped: {replay.failure}; no lead)"
             log(f"tracking lag at {f:g} Hz, {h * 100:g} cm: {known[key] * 1e3:.1f} ms{why}")
@@ -300,7 +296,7 @@ def evaluate_on_arms(
             else float(sources.lead_for(spec.height_m, spec.f_label_hz) or 0.0)
         )
         try:
-            result, _ = run_trial_on_arms(pair, leader, spec, session, clock(), lead)
+            result = run_trial_on_arms(pair, leader, spec, session, clock(), lead)
         finally:
             leader.close()
         if judge is not None:

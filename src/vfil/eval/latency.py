@@ -27,7 +27,6 @@ from vfil.eval.playback import playback_demonstration
 from vfil.eval.trial import TrialConfig, TrialSpec, trial_rig_config
 from vfil.rig import Rig, RigConfig
 from vfil.robot.clock import Clock
-from vfil.robot.interface import ArmPair
 from vfil.runtime.latency import LagCache, lag_key, motion_joints, tracking_lag_s
 from vfil.runtime.leaders import PlaybackLeader
 from vfil.runtime.loop import AutonomousLoop
@@ -108,9 +107,7 @@ def follower_tracking_lag(
     if cache is not None and (hit := cache.get(key)) is not None:
         return hit
     rig = Rig(rig_config)
-    replay = replay_tracking_lag(
-        rig.sim, rig, demo, loop, f_label_hz, base_frequency_hz, measurement
-    )
+    replay = replay_tracking_lag(rig, demo, loop, f_label_hz, base_frequency_hz, measurement)
     if replay.failure is not None:
         # The demonstration, time-scaled to this label, asks for more than the arm may do (the
         # supervisor stopped it): there is no tracking to measure, so no lead is applied.
@@ -144,7 +141,6 @@ class ReplayLag:
 
 
 def replay_tracking_lag(
-    robot: ArmPair,
     rig: Rig,
     demo: Episode,
     loop: tuple[float, float],
@@ -153,11 +149,12 @@ def replay_tracking_lag(
     measurement: LagMeasurement | None = None,
     clock: Clock | None = None,
 ) -> ReplayLag:
-    """Replays the demonstration's leader, time-scaled to ``f_label_hz``, on ``robot``'s
+    """Replays the demonstration's leader, time-scaled to ``f_label_hz``, on ``rig``'s
     follower (a simulated one, or real arms on a wall ``clock``) and measures how far the
     follower's encoders lag the commanded angles over ``measurement.strokes`` strokes of the
     wiping loop (``loop``: recording s)."""
     measurement = measurement or LagMeasurement()
+    robot = rig.pair
     control_period = robot.control_period_s
     speed = f_label_hz / base_frequency_hz
     start_s = loop[0] / speed  # trial time of the window (s)
