@@ -54,6 +54,7 @@ CASES = [
     ("evaluate", "interpolation", str, RUNTIME.interpolation),
     ("evaluate", "lead", str, RUNTIME.lead),
     ("evaluate", "velocity_reference", str, RUNTIME.velocity_reference),
+    ("evaluate", "label_input", str, RUNTIME.label_input),
     ("sweep", "seed", int, EVALUATION.seed),
     ("select", "trials", int, SELECTION.trials),
     ("select", "probe_seed", int, SELECTION.probe_seed),

@@ -661,8 +661,10 @@ def _add_runtime_options(parser: argparse.ArgumentParser) -> None:
     """--interpolation, --lead and --velocity-reference: how the runtime delivers the model."""
     from vfil.runtime.interpolation import (
         DEFAULT_INTERPOLATION,
+        DEFAULT_LABEL_INPUT,
         DEFAULT_VELOCITY_REFERENCE,
         INTERPOLATIONS,
+        LABEL_INPUTS,
         VELOCITY_REFERENCES,
     )
 
@@ -689,6 +691,14 @@ def _add_runtime_options(parser: argparse.ArgumentParser) -> None:
         "× f/f0, interpolated like θ) or slope (Δθ over the segment) "
         f"(default {DEFAULT_VELOCITY_REFERENCE})",
     )
+    parser.add_argument(
+        "--label-input",
+        default=DEFAULT_LABEL_INPUT,
+        choices=LABEL_INPUTS,
+        help="the model's frequency-label input: commanded (the paper: the commanded f) or "
+        "clamped (f clipped to the labels the checkpoint was trained on; the clock still runs "
+        f"at f) (default {DEFAULT_LABEL_INPUT})",
+    )
 
 
 def _runtime_from_args(args: argparse.Namespace):  # -> RuntimeConfig
@@ -699,6 +709,7 @@ def _runtime_from_args(args: argparse.Namespace):  # -> RuntimeConfig
         interpolation=args.interpolation,
         lead=parse_lead(args.lead),
         velocity_reference=args.velocity_reference,
+        label_input=args.label_input,
     )
 
 

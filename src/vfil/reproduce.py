@@ -380,8 +380,11 @@ def _runtime_line(settings: Path) -> str:
     runtime = sources.get("runtime", {})
     leads = sources.get("leads_s") or []
     measured = ", ".join(f"{h * 100:g} cm {f:g} Hz: {lead * 1e3:+.1f} ms" for h, f, lead in leads)
-    return f"interpolation `{runtime.get('interpolation')}`, lead `{runtime.get('lead')}`" + (
-        f" (measured tracking lags: {measured})" if measured else ""
+    label = runtime.get("label_input", "commanded")
+    return (
+        f"interpolation `{runtime.get('interpolation')}`, lead `{runtime.get('lead')}`, "
+        f"label input `{label}`"
+        + (f" (measured tracking lags: {measured})" if measured else "")
     )
 
 

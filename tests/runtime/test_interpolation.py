@@ -230,3 +230,32 @@ def test_sources_give_each_trial_its_lead():
     # check() also opens each checkpoint (before any trial): a missing one is refused there.
     with pytest.raises(ValueError, match=r"checkpoint manifest x/checkpoint\.json does not exist"):
         Sources(vfil_checkpoint=Path("x"), runtime=RuntimeConfig(lead=0.0)).check(("vfil",))
+
+
+@pytest.mark.parametrize(
+    ("f_hz", "fed"), [(0.2, 0.4), (0.4, 0.4), (0.55, 0.55), (0.8, 0.8), (1.4, 0.8)]
+)
+def test_clamped_label_input_feeds_the_trained_range_and_keeps_the_clock(f_hz, fed):
+    """The label input is f clipped to the training labels; the schedule and ω scaling stay f's."""
+    clamped, plain = Recording(), Recording()
+    a = ModelLeader(clamped, "vfil", f_hz, label_range_hz=(0.4, 0.8))
+    b = ModelLeader(plain, "vfil", f_hz)
+    run(a, 800)
+    run(b, 800)
+    assert a.model_step_control_steps == b.model_step_control_steps  # the clock runs at f
+    xc, xp = np.array(clamped.inputs), np.array(plain.inputs)
+    assert np.all(xc[:, 21] == fed) and np.all(xp[:, 21] == f_hz)
+    np.testing.assert_array_equal(xc[:, :21], xp[:, :21])  # θ, ω × f0/f, τ untouched
+    leader = ModelLeader(Recording(), "cfil", f_hz, label_range_hz=(0.4, 0.8))
+    assert leader.diagnostics()["label_input_hz"] == fed
+
+
+def test_label_input_settings_are_checked_and_recorded():
+    with pytest.raises(ValueError, match="label_input='nearest'"):
+        RuntimeConfig(label_input="nearest")
+    with pytest.raises(ValueError, match="label_range_hz"):
+        ModelLeader(Recording(), "vfil", 0.6, label_range_hz=(0.8, 0.4))
+    with pytest.raises(ValueError, match="label_range_hz"):
+        ModelLeader(Recording(), "vfil", 0.6, label_range_hz=(0.0, 0.4))
+    assert RuntimeConfig().to_dict()["label_input"] == "commanded"
+    assert RuntimeConfig(label_input="clamped").to_dict()["label_input"] == "clamped"

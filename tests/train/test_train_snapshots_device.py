@@ -143,3 +143,33 @@ def test_cli_refuses_cuda_in_one_line(data: Path, tmp_path: Path) -> None:
     assert done.returncode == 2
     assert done.stderr.strip().count("\n") == 0
     assert "vfil train: error: device 'cuda' was asked for but no CUDA GPU" in done.stderr
+
+
+def test_checkpoints_record_their_training_labels(data: Path, reference: Path, tmp_path: Path):
+    """Every checkpoint of a run names its training labels; an older one (without the record)
+    finds them in its run's run.json; one found nowhere is refused with the way out."""
+    from vfil.model import CheckpointError, save_checkpoint
+    from vfil.train import training_labels_hz
+
+    best = load_checkpoint(reference / "best")
+    assert best.extra["train_labels_hz"] == [0.4, 0.6, 0.8]
+    snapshot = load_checkpoint(snapshot_dirs(reference)[0])
+    assert training_labels_hz(snapshot) == (0.4, 0.6, 0.8)
+
+    def rewrite(where: Path, extra: dict) -> Path:
+        save_checkpoint(
+            where, best.model, best.scaler, extra, method="vfil", normalization=best.normalization
+        )
+        return where
+
+    older = {k: v for k, v in best.extra.items() if k != "train_labels_hz"}
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "run.json").write_text((reference / "run.json").read_text())
+    assert training_labels_hz(load_checkpoint(rewrite(run / "best", older))) == (0.4, 0.6, 0.8)
+    alone = rewrite(tmp_path / "alone", older)
+    with pytest.raises(CheckpointError, match="--label-input commanded"):
+        training_labels_hz(load_checkpoint(alone))
+    other = {**older, "dataset": {**older["dataset"], "manifest_sha256": "0" * 64}}
+    with pytest.raises(CheckpointError, match="does not record"):
+        training_labels_hz(load_checkpoint(rewrite(run / "snapshots" / "epoch_001", other)))

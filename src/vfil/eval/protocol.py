@@ -24,6 +24,7 @@ from vfil.runtime.latency import LagCache
 from vfil.runtime.leaders import LeaderSource, ModelLeader, PlaybackLeader
 from vfil.tasks.wiping import BOARD_HEIGHT_RANGE_M
 from vfil.timebase import BASE_FREQUENCY_HZ
+from vfil.train.run_dir import training_labels_hz
 
 PAPER_LABELS_HZ: tuple[float, ...] = (0.2, 0.6, 1.0, 1.4)
 PAPER_HEIGHTS_M: tuple[float, ...] = (0.15, 0.10)
@@ -197,6 +198,10 @@ def make_leader(
     lead = sources.lead_for(spec.height_m, spec.f_label_hz)
     if lead is None:
         lead = _measure_lead(sources, spec.height_m, spec.f_label_hz, config or TrialConfig())
+    label_range = None
+    if sources.runtime.label_input == "clamped":
+        labels = training_labels_hz(checkpoint)
+        label_range = (labels[0], labels[-1])
     return ModelLeader(
         policy,
         spec.method,
@@ -209,6 +214,7 @@ def make_leader(
         lead_s=lead,
         velocity_reference=sources.runtime.velocity_reference,
         average_observations=norm.average_observations,
+        label_range_hz=label_range,
     )
 
 

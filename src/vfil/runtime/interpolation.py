@@ -29,6 +29,11 @@ interpolated like θ.
 A lead (s) extrapolates the command along its velocity reference, θ + lead · ω: it compensates
 the follower's own tracking lag behind its reference, measured per label by replaying a known
 leader (:mod:`vfil.runtime.latency`), never tuned on closed-loop success.
+
+Label input (``label_input``). ``commanded`` (the paper): the model's label input is the
+commanded frequency f. ``clamped``: it is f clipped to the range of labels the model was trained
+on (0.4–0.8 Hz for the paper's data); the scheduler, the velocity scaling f0/f and the lead
+still use f. An unseen label is 2.5–5 scaler σ outside the training range at 0.2 and 1.4 Hz.
 """
 
 from __future__ import annotations
@@ -45,6 +50,9 @@ VelocityReference = Literal["model", "slope"]
 VELOCITY_REFERENCES: tuple[str, ...] = ("model", "slope")
 DEFAULT_VELOCITY_REFERENCE: VelocityReference = "model"
 MEASURED = "measured"
+LabelInput = Literal["commanded", "clamped"]
+LABEL_INPUTS: tuple[str, ...] = ("commanded", "clamped")
+DEFAULT_LABEL_INPUT: LabelInput = "commanded"
 
 
 @dataclass(frozen=True)
@@ -53,12 +61,14 @@ class RuntimeConfig:
 
     ``lead`` is ``"measured"`` (the follower's tracking lag at the trial's label, measured by
     replaying a known leader on the trial's rig, cached; negative if the follower runs ahead)
-    or a fixed lead in s (0 = none, negative delays the command).
+    or a fixed lead in s (0 = none, negative delays the command). ``label_input`` is
+    ``"commanded"`` or ``"clamped"`` (to the checkpoint's training labels).
     """
 
     interpolation: str = DEFAULT_INTERPOLATION
     lead: float | str = MEASURED
     velocity_reference: str = DEFAULT_VELOCITY_REFERENCE
+    label_input: str = DEFAULT_LABEL_INPUT
 
     def __post_init__(self) -> None:
         if self.interpolation not in INTERPOLATIONS:
@@ -70,6 +80,11 @@ class RuntimeConfig:
             raise ValueError(
                 f"RuntimeConfig.velocity_reference={self.velocity_reference!r}: expected one of "
                 f"{', '.join(VELOCITY_REFERENCES)}"
+            )
+        if self.label_input not in LABEL_INPUTS:
+            raise ValueError(
+                f"RuntimeConfig.label_input={self.label_input!r}: expected one of "
+                f"{', '.join(LABEL_INPUTS)}"
             )
         if isinstance(self.lead, str):
             if self.lead != MEASURED:
@@ -94,6 +109,7 @@ class RuntimeConfig:
             "interpolation": self.interpolation,
             "lead": self.lead,
             "velocity_reference": self.velocity_reference,
+            "label_input": self.label_input,
         }
 
 

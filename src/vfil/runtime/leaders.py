@@ -102,6 +102,9 @@ class ModelLeader:
     average_observations: bool = False
     """Feed the model the follower's ω and τ averaged over the control steps since its last
     step (one model period), as the training data were (``NormalizationConfig``)."""
+    label_range_hz: tuple[float, float] | None = None
+    """(lowest, highest) label the model's label input is clipped to (Hz); None feeds the
+    commanded f. The clock, the velocity scaling and the lead use f either way."""
     model_step_control_steps: list[int] = field(default_factory=list, init=False)
     late_model_steps: int = field(default=0, init=False)
     deferred_model_steps: int = field(default=0, init=False)
@@ -121,6 +124,15 @@ class ModelLeader:
             raise ValueError(f"lead_s={self.lead_s!r}: the lead must be a finite time (s)")
         if not (self.f_label_hz > 0 and math.isfinite(self.f_label_hz)):
             raise ValueError(f"f_label_hz={self.f_label_hz!r}: the commanded frequency must be > 0")
+        self.label_input_hz = self.f_label_hz
+        if self.label_range_hz is not None:
+            low, high = (float(v) for v in self.label_range_hz)
+            if not (0 < low <= high and math.isfinite(high)):
+                raise ValueError(
+                    f"label_range_hz={self.label_range_hz!r}: expected (low, high) with "
+                    "0 < low <= high (Hz)"
+                )
+            self.label_input_hz = min(max(self.f_label_hz, low), high)
         if self.method == "vfil":
             self.scheduler = ModelStepScheduler.vfil(
                 self.f_label_hz,
@@ -212,7 +224,7 @@ class ModelLeader:
         else:
             np.multiply(follower.omega, self.velocity_to_model, out=x[OMEGA])
             x[TAU] = follower.tau
-        x[INPUT_LABEL] = self.f_label_hz
+        x[INPUT_LABEL] = self.label_input_hz
         return x.copy()
 
     def decode_checked(self, y: np.ndarray) -> np.ndarray:
@@ -296,6 +308,7 @@ class ModelLeader:
             "lead_s": self.lead_s,
             "model_period_s": self.model_period_s,
             "late_model_steps": self.late_model_steps,
+            "label_input_hz": self.label_input_hz,
             "follower_prediction_rms": self.follower_prediction_rms(),
         }
 

@@ -6,7 +6,7 @@ Imports only ``vfil.data``, ``vfil.model`` and the leaves (``vfil.timebase``, ``
 
 from vfil.train.commands import add_train_parser, add_validate_parser
 from vfil.train.config import TrainConfig
-from vfil.train.run_dir import RunInfo, load_run_checkpoint, read_run_info
+from vfil.train.run_dir import RunInfo, load_run_checkpoint, read_run_info, training_labels_hz
 from vfil.train.sequences import (
     Batch,
     Split,
@@ -59,5 +59,6 @@ __all__ = [
     "sequences_for_demos",
     "split_demonstrations",
     "train",
+    "training_labels_hz",
     "validate_run",
 ]

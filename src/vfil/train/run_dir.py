@@ -71,6 +71,7 @@ __all__ = [
     "load_run_checkpoint",
     "read_run_info",
     "snapshot_dirs",
+    "training_labels_hz",
 ]
 
 RUN_FORMAT = "vfil.train.run"
@@ -170,6 +171,35 @@ def load_run_checkpoint(run_dir: str | Path, which: str = "best") -> tuple[RunIn
             f"but {RUN_FILE} says {info.method!r}"
         )
     return info, ckpt
+
+
+def training_labels_hz(checkpoint: Checkpoint) -> tuple[float, ...]:
+    """The labels (Hz) of the demonstrations a checkpoint was trained on, lowest first.
+
+    Recorded in the checkpoint (``extra["train_labels_hz"]``); a checkpoint written before that
+    record is looked up in the ``run.json`` of the run it lies in (``RUN/best``,
+    ``RUN/snapshots/epoch_N``), which must name the same dataset. CheckpointError otherwise.
+    """
+    labels = checkpoint.extra.get("train_labels_hz")
+    where = checkpoint.path
+    if labels is None and where is not None:
+        digest = (checkpoint.extra.get("dataset") or {}).get("manifest_sha256")
+        for run_dir in (where.parent, where.parent.parent):
+            if (run_dir / RUN_FILE).is_file():
+                info = read_run_info(run_dir)
+                if digest is not None and info.dataset_sha256 == digest:
+                    labels = [d["f_label_hz"] for d in info.demos if d.get("side") == "train"]
+                break
+    if not labels:
+        raise CheckpointError(
+            f"checkpoint {where} does not record the labels it was trained on (nor does a "
+            f"{RUN_FILE} of its run): the label input cannot be clamped to them; use "
+            "--label-input commanded"
+        )
+    values = sorted({float(v) for v in labels})
+    if not all(math.isfinite(v) and v > 0 for v in values):
+        raise CheckpointError(f"checkpoint {where}: bad training labels {labels!r}")
+    return tuple(values)
 
 
 def _differences(old: Any, new: Any, prefix: str) -> list[str]:

@@ -376,6 +376,9 @@ class _EpochWriter:
                 "manifest_sha256": plan.info.dataset_sha256,
             },
             "split": plan.split.to_dict(),
+            "train_labels_hz": sorted(
+                {float(d["f_label_hz"]) for d in plan.info.demos if d["side"] == "train"}
+            ),
             "monitor": monitor,
             "train_config": config.to_dict(),
             "train_device": device.type,
