@@ -6,7 +6,13 @@ For the paper (8 x 200) and quick model sizes, runs the follower-only world with
 leader (VFIL timing) and prints simulated seconds per wall second, the model steps taken and
 the time per control step; the model-free loop (the follower holding still) and the physics
 alone (``mj_step`` on the same world) are measured in the same run as the baselines, and each
-row's step rate is printed as a fraction of the physics-alone rate. --numpy runs the 500 Hz path
+row's step rate is printed as a fraction of the physics-alone rate. The model's own work per step
+(a full step: the prepared step plus prepare(), median over 200 calls) is timed in the same run,
+and "bound" is the rate the row could reach if nothing but the physics and that work ran, one
+after the other: physics / (physics + model work per control step). "own physics" is the share
+of each run's wall time spent in its own ``mj_step`` calls (timed around each call): the
+physics of a moving arm in contact costs other than that of the arm at rest, so this is the
+same-run ratio of the row against its own physics. --numpy runs the 500 Hz path
 without the compiled kernels (vfil.jit). Without --checkpoint the models have random weights:
 the timing of inference does not depend on them, but the arm's motion (and so the contacts) does.
 """
@@ -54,20 +60,56 @@ def _physics_alone(seconds: float) -> float:
     return seconds / (time.perf_counter() - start)
 
 
-def _run(leader, seconds: float, supervised: bool = True) -> tuple[float, int]:
-    """Real-time factor and model steps of one run; it must run its whole length (a run the
-    supervisor stops early would time nothing)."""
+class _TimedPhysics:
+    """``mujoco.mj_step`` with the time spent in it summed (s): the trial's own physics."""
+
+    def __init__(self) -> None:
+        self.step = mujoco.mj_step
+        self.seconds = 0.0
+
+    def __call__(self, *args, **kwargs) -> None:
+        start = time.perf_counter()
+        self.step(*args, **kwargs)
+        self.seconds += time.perf_counter() - start
+
+
+def _run(leader, seconds: float, supervised: bool = True) -> tuple[float, int, float]:
+    """Real-time factor, model steps and the share of the run's time spent in ``mj_step`` of
+    one run; it must run its whole length (a run the supervisor stops early would time
+    nothing)."""
     rig = _rig()
     supervisor = Supervisor(SupervisorConfig.preset("quick" if supervised else "off"))
     loop = AutonomousLoop(rig.sim, rig.follower_controller(), leader, supervisor)
     n = round(seconds / rig.sim.control_period_s)
-    stats = loop.run(n)
+    timed = _TimedPhysics()
+    mujoco.mj_step = timed
+    try:
+        stats = loop.run(n)
+    finally:
+        mujoco.mj_step = timed.step
     if stats.failure is not None or stats.control_steps < n:
         raise SystemExit(
             f"the run stopped after {stats.control_steps} of {n} steps ({stats.failure}): "
             "nothing to time"
         )
-    return stats.real_time_factor, len(getattr(leader, "model_step_control_steps", []))
+    steps = len(getattr(leader, "model_step_control_steps", []))
+    return stats.real_time_factor, steps, timed.seconds / stats.wall_time_s
+
+
+def _model_step_us(policy: StepPolicy, calls: int = 200) -> float:
+    """Median µs of one full model step (the prepared step + prepare()), on varied inputs."""
+    rng = np.random.default_rng(1)
+    xs = rng.normal(size=(calls, policy.config.input_size)) * 0.1 + 0.5
+    xs[:, -1] = 0.6
+    policy.reset()
+    times = []
+    for x in xs:
+        start = time.perf_counter()
+        policy.step(x)
+        policy.prepare()
+        times.append(time.perf_counter() - start)
+    policy.reset()
+    return float(np.median(times)) * 1e6
 
 
 def _hold_still() -> PlaybackLeader:
@@ -100,12 +142,12 @@ def main() -> None:
     torch.set_num_threads(1)
     _run(_hold_still(), 1.0)  # warm up (kernels compiled or loaded from their cache)
     physics = _physics_alone(args.seconds)
-    rtf, _ = _run(_hold_still(), args.seconds)
+    rtf, _, share = _run(_hold_still(), args.seconds)
     ts = 0.002
     print(f"500 Hz path: {'compiled kernels' if jit.ENABLED else 'NumPy'}")
     print(
         f"{'leader':28s}{'label Hz':>9s}{'model steps':>12s}{'x real time':>12s}"
-        f"{'us/ctrl step':>13s}{'x physics rate':>15s}"
+        f"{'us/ctrl step':>13s}{'x physics rate':>15s}{'bound':>7s}{'own physics':>12s}"
     )
     print(
         f"{'physics alone (mj_step)':28s}{'-':>9s}{0:>12d}{physics:12.1f}"
@@ -113,23 +155,35 @@ def main() -> None:
     )
     print(
         f"{'none (hold still)':28s}{'-':>9s}{0:>12d}{rtf:12.1f}{ts / rtf * 1e6:13.1f}"
-        f"{rtf / physics:15.2f}"
+        f"{rtf / physics:15.2f}{'':7s}{share:12.2f}"
     )
+    physics_us = ts / physics * 1e6
+    n = round(args.seconds / ts)
+    work = {}
     for preset in ("quick", "paper"):
         ck = args.checkpoint if preset == "quick" else args.paper_checkpoint
         policy = _policy(preset, ck)
+        work[preset] = _model_step_us(policy)
         for f in (0.2, 0.6, 1.0, 1.4):
             leader = ModelLeader(policy, "vfil", f, threaded=args.threaded)
             start = time.perf_counter()
             # Random weights command anything: the supervisor would stop the run, so it is off
             # there (its cost, ~1.3 us per step, is in the hold-still and trained rows).
-            rtf, steps = _run(leader, args.seconds, supervised=ck is not None)
+            rtf, steps, share = _run(leader, args.seconds, supervised=ck is not None)
             del start
             name = f"{preset} ({'trained' if ck else 'random weights'})"
+            bound = physics_us / (physics_us + work[preset] * steps / n)
             print(
                 f"{name:28s}{f:9.1f}{steps:12d}{rtf:12.1f}{ts / rtf * 1e6:13.1f}"
-                f"{rtf / physics:15.2f}"
+                f"{rtf / physics:15.2f}{bound:7.2f}{share:12.2f}"
             )
+    print(
+        "model work per model step (step + prepare, median): "
+        + ", ".join(f"{k} {v:.0f} us" for k, v in work.items())
+        + "; bound = physics / (physics + that work per control step), loop cost excluded; "
+        "own physics = the share of the run's wall time spent in its own mj_step calls (the "
+        "rate as a fraction of that run's physics, whose cost moves with the arm's state)"
+    )
 
 
 if __name__ == "__main__":
