@@ -1,0 +1,100 @@
+"""One protocol trial again, with the model's label input set to other values (the clock, the
+ω scaling and the lead stay the commanded label's): what the label input does to the motion.
+
+usage: python scripts/label_replay.py EVAL_DIR TRIAL [LABEL ...]
+EVAL_DIR is one evaluation (its settings.json names the checkpoints, the data and the measured
+leads), TRIAL a trial's name such as vfil_h10_f1.4_t1. Without LABEL, the commanded label only.
+Prints per run: the achieved frequency, the reason, the follower's peak servo torque as a
+fraction of its limit and the spread (std, rad) of commanded and measured angles of j1 and j6
+over the second half of the trial. The first run must reproduce the record in results.json.
+"""
+
+import dataclasses
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from vfil.eval.protocol import EvaluationPlan, Sources, make_leader
+from vfil.eval.trial import TrialConfig, run_trial
+from vfil.runtime.interpolation import RuntimeConfig
+
+
+def main() -> None:
+    if len(sys.argv) < 3:
+        raise SystemExit(__doc__)
+    root, name = Path(sys.argv[1]), sys.argv[2]
+    settings = json.loads((root / "settings.json").read_text())
+    src, plan_doc = settings["sources"], settings["plan"]
+    plan = EvaluationPlan(
+        methods=tuple(plan_doc["methods"]),
+        heights_m=tuple(plan_doc["heights_m"]),
+        labels_hz=tuple(plan_doc["labels_hz"]),
+        trials=plan_doc["trials"],
+        seed=plan_doc["seed"],
+    )
+    spec = next(s for s in plan.specs() if s.name == name)
+    sources = Sources(
+        vfil_checkpoint=Path(src["vfil_checkpoint"]) if src.get("vfil_checkpoint") else None,
+        cfil_checkpoint=Path(src["cfil_checkpoint"]) if src.get("cfil_checkpoint") else None,
+        dataset=Path(src["dataset"]),
+        runtime=RuntimeConfig(**{k: v for k, v in src["runtime"].items() if k != "label_input"}),
+        leads_s=tuple(tuple(x) for x in src["leads_s"]),
+    )
+    record = next(
+        r
+        for r in json.loads((root / "results.json").read_text())
+        if (r["method"], r["height_cm"], r["f_label"], r["trial"])
+        == (spec.method, round(spec.height_m * 100, 6), spec.f_label_hz, spec.trial)
+    )
+    print(f"{name}: recorded {record['achieved_frequency_hz']} Hz, {record['reason']}")
+    config = TrialConfig()
+    for label in [None] + [float(v) for v in sys.argv[3:]]:
+        leader = make_leader(spec, sources, config.rig.sim.control_period_s, config)
+        if label is not None:
+            leader = dataclasses.replace(leader, label_range_hz=(label, label))
+        logged = _Logged(leader)
+        result, _ = run_trial(spec, logged, config, on_start=logged.attach)
+        cmd, theta, tau = (np.array(v) for v in (logged.cmd, logged.theta, logged.tau))
+        half = slice(len(theta) // 2, None)
+        peak = (np.abs(tau[half]).max(axis=0) / logged.limits).max()
+        print(
+            f"  label input {leader.label_input_hz:g} Hz: {result.achieved_frequency_hz} Hz, "
+            f"{result.reason or 'success'}; peak servo torque {peak:.2f} of its limit; std "
+            f"commanded/measured j1 {cmd[half, 0].std():.3f}/{theta[half, 0].std():.3f}, j6 "
+            f"{cmd[half, 5].std():.3f}/{theta[half, 5].std():.3f} rad"
+        )
+
+
+class _Logged:
+    """A leader source that remembers each command, the follower's angles and servo torques."""
+
+    def __init__(self, leader) -> None:
+        self.leader, self.cmd, self.theta, self.tau = leader, [], [], []
+        self.sim = None
+        self.limits = None
+
+    def attach(self, rig) -> None:
+        self.sim = rig.sim
+        self.limits = rig.sim._limits2[-1].copy()
+
+    def start(self, follower) -> None:
+        self.leader.start(follower)
+
+    def command(self, k, follower):
+        command = self.leader.command(k, follower)
+        self.cmd.append(command.theta.copy())
+        self.theta.append(follower.theta.copy())
+        self.tau.append(self.sim.applied_torque_nm[-1].copy())
+        return command
+
+    def close(self) -> None:
+        self.leader.close()
+
+    def __getattr__(self, name):  # model_step_control_steps, diagnostics, ...
+        return getattr(self.leader, name)
+
+
+if __name__ == "__main__":
+    main()
