@@ -170,6 +170,11 @@ def test_checkpoints_record_their_training_labels(data: Path, reference: Path, t
     alone = rewrite(tmp_path / "alone", older)
     with pytest.raises(CheckpointError, match="--label-input commanded"):
         training_labels_hz(load_checkpoint(alone))
+    for bad in (["fast"], [0.4, -0.6], "0.4"):
+        with pytest.raises(CheckpointError, match="bad training labels"):
+            training_labels_hz(
+                load_checkpoint(rewrite(tmp_path / "bad", {**older, "train_labels_hz": bad}))
+            )
     other = {**older, "dataset": {**older["dataset"], "manifest_sha256": "0" * 64}}
     with pytest.raises(CheckpointError, match="does not record"):
         training_labels_hz(load_checkpoint(rewrite(run / "snapshots" / "epoch_001", other)))

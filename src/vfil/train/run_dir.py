@@ -196,8 +196,11 @@ def training_labels_hz(checkpoint: Checkpoint) -> tuple[float, ...]:
             f"{RUN_FILE} of its run): the label input cannot be clamped to them; use "
             "--label-input commanded"
         )
-    values = sorted({float(v) for v in labels})
-    if not all(math.isfinite(v) and v > 0 for v in values):
+    try:
+        values = sorted({float(v) for v in labels})
+    except (TypeError, ValueError):
+        values = []
+    if not values or not all(math.isfinite(v) and v > 0 for v in values):
         raise CheckpointError(f"checkpoint {where}: bad training labels {labels!r}")
     return tuple(values)
 
