@@ -5,7 +5,7 @@
 # the paper preset's own recipe (no per-method recipe is defined for it), the epochs capped by
 # EPOCHS to fit a session (the cosine schedule spans them), then the paper's protocol on
 # the campaign's trial seeds (seed 0), paired with the quick models' evaluation there.
-# Usage: scripts/paper_model.sh train|eval   (run from the repository root)
+# Usage: scripts/paper_model.sh train|eval|pair   (run from the repository root)
 set -euo pipefail
 DATA=${DATA:-runs/beat3/out/demos}
 OUT=${OUT:-runs/paper}
@@ -24,8 +24,25 @@ train)
     wait
     ;;
 eval)
-    /usr/bin/time -v $VFIL evaluate --vfil "$OUT/vfil" --cfil "$OUT/cfil" --data "$DATA" \
-        --methods vfil,cfil --seed 0 --out "$OUT/eval" >"$OUT/eval.log" 2>&1
+    # each method on its own once its training ends (METHODS=vfil or cfil; default both), on
+    # the campaign's trial seeds and measured leads; then the paired table against the quick
+    # seed-0 models of the campaign (same demonstrations, same trial seeds, the size changed)
+    for m in ${METHODS:-vfil cfil}; do
+        /usr/bin/time -v $VFIL evaluate --$m "$OUT/$m" --methods $m --data "$DATA" --seed 0 \
+            --workers "${WORKERS:-2}" --lag-cache runs/beat3/out/eval/tracking_lag.json \
+            --out "$OUT/eval_$m" >"$OUT/eval_$m.log" 2>&1
+    done
     ;;
-*) echo "usage: $0 train|eval" >&2; exit 2 ;;
+pair)
+    mkdir -p "$OUT/eval"
+    .venv/bin/python - "$OUT" <<'PY'
+import json, sys
+from pathlib import Path
+out = Path(sys.argv[1])
+rows = [r for m in ("vfil", "cfil") for r in json.loads((out / f"eval_{m}" / "results.json").read_text())]
+(out / "eval" / "results.json").write_text(json.dumps(rows, indent=1))
+PY
+    .venv/bin/python scripts/paired_table.py runs/beat3/out/eval/seed_0 "$OUT/eval" | tee "$OUT/paired.md"
+    ;;
+*) echo "usage: $0 train|eval|pair" >&2; exit 2 ;;
 esac
