@@ -144,6 +144,7 @@ def main() -> None:
     physics = _physics_alone(args.seconds)
     rtf, _, share = _run(_hold_still(), args.seconds)
     ts = 0.002
+    physics_us = ts / physics * 1e6
     print(f"500 Hz path: {'compiled kernels' if jit.ENABLED else 'NumPy'}")
     print(
         f"{'leader':28s}{'label Hz':>9s}{'model steps':>12s}{'x real time':>12s}"
@@ -151,13 +152,12 @@ def main() -> None:
     )
     print(
         f"{'physics alone (mj_step)':28s}{'-':>9s}{0:>12d}{physics:12.1f}"
-        f"{ts / physics * 1e6:13.1f}{1.0:15.2f}"
+        f"{physics_us:13.1f}{1.0:15.2f}"
     )
     print(
         f"{'none (hold still)':28s}{'-':>9s}{0:>12d}{rtf:12.1f}{ts / rtf * 1e6:13.1f}"
         f"{rtf / physics:15.2f}{'':7s}{share:12.2f}"
     )
-    physics_us = ts / physics * 1e6
     n = round(args.seconds / ts)
     work = {}
     for preset in ("quick", "paper"):
@@ -166,11 +166,9 @@ def main() -> None:
         work[preset] = _model_step_us(policy)
         for f in (0.2, 0.6, 1.0, 1.4):
             leader = ModelLeader(policy, "vfil", f, threaded=args.threaded)
-            start = time.perf_counter()
             # Random weights command anything: the supervisor would stop the run, so it is off
             # there (its cost, ~1.3 us per step, is in the hold-still and trained rows).
             rtf, steps, share = _run(leader, args.seconds, supervised=ck is not None)
-            del start
             name = f"{preset} ({'trained' if ck else 'random weights'})"
             bound = physics_us / (physics_us + work[preset] * steps / n)
             print(

@@ -77,7 +77,7 @@ class _Logged:
 
     def attach(self, rig) -> None:
         self.sim = rig.sim
-        self.limits = rig.sim._limits2[-1].copy()
+        self.limits = np.asarray(rig.sim.torque_limits_nm, dtype=float)
 
     def start(self, follower) -> None:
         self.leader.start(follower)

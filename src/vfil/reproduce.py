@@ -383,8 +383,7 @@ def _runtime_line(settings: Path) -> str:
     label = runtime.get("label_input", "commanded")
     return (
         f"interpolation `{runtime.get('interpolation')}`, lead `{runtime.get('lead')}`, "
-        f"label input `{label}`"
-        + (f" (measured tracking lags: {measured})" if measured else "")
+        f"label input `{label}`" + (f" (measured tracking lags: {measured})" if measured else "")
     )
 
 

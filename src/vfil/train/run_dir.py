@@ -173,6 +173,11 @@ def load_run_checkpoint(run_dir: str | Path, which: str = "best") -> tuple[RunIn
     return info, ckpt
 
 
+def _train_side_labels(demos: Sequence[Mapping[str, Any]]) -> list[float]:
+    """The distinct labels (Hz) of the training side of a run's demonstrations, lowest first."""
+    return sorted({float(d["f_label_hz"]) for d in demos if d.get("side") == "train"})
+
+
 def training_labels_hz(checkpoint: Checkpoint) -> tuple[float, ...]:
     """The labels (Hz) of the demonstrations a checkpoint was trained on, lowest first.
 
@@ -188,7 +193,7 @@ def training_labels_hz(checkpoint: Checkpoint) -> tuple[float, ...]:
             if (run_dir / RUN_FILE).is_file():
                 info = read_run_info(run_dir)
                 if digest is not None and info.dataset_sha256 == digest:
-                    labels = [d["f_label_hz"] for d in info.demos if d.get("side") == "train"]
+                    labels = _train_side_labels(info.demos)
                 break
     if not labels:
         raise CheckpointError(

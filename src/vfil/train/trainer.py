@@ -57,6 +57,7 @@ from vfil.train.run_dir import (
     _restore_last,
     _save_last,
     _save_snapshot,
+    _train_side_labels,
     commit_checkpoint_dir,
 )
 from vfil.train.sequences import (
@@ -376,9 +377,7 @@ class _EpochWriter:
                 "manifest_sha256": plan.info.dataset_sha256,
             },
             "split": plan.split.to_dict(),
-            "train_labels_hz": sorted(
-                {float(d["f_label_hz"]) for d in plan.info.demos if d["side"] == "train"}
-            ),
+            "train_labels_hz": _train_side_labels(plan.info.demos),
             "monitor": monitor,
             "train_config": config.to_dict(),
             "train_device": device.type,
