@@ -412,6 +412,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         cfil_checkpoint=resolve_checkpoint(args.cfil) if args.cfil else None,
         dataset=Path(args.data) if args.data else None,
         threaded_model=args.threaded,
+        model_process=args.model_process,
         runtime=_runtime_from_args(args),
         lag_cache=Path(args.lag_cache) if args.lag_cache else out / "tracking_lag.json",
     )
@@ -853,10 +854,17 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--trials", type=int, default=5, help="trials per cell (default 5)")
     ev.add_argument("--seed", type=int, default=0, help="base seed of the trial variation")
     ev.add_argument("--workers", type=_workers, default=None, help="processes (default: cores)")
-    ev.add_argument(
+    where = ev.add_mutually_exclusive_group()
+    where.add_argument(
         "--threaded",
         action="store_true",
         help="run the model on its own thread, as the real-time runtime does",
+    )
+    where.add_argument(
+        "--model-process",
+        action="store_true",
+        help="run each trial's model in its own process, on another core (the same results; "
+        "for a single trial's speed: use with --workers 1)",
     )
     _add_runtime_options(ev)
     ev.add_argument(

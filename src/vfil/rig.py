@@ -106,7 +106,9 @@ class Rig:
         self.pair: ArmPair = pair
         self.control = control or ControlConfig()
         arm = pair.follower.parameters
-        self.gravity = GravityModel(arm, self.control.gravity_mass_scale, rows=2)
+        # One copy of the arm per arm of the pair: a follower-only world's observer pays for
+        # one arm's kinematics and RNE, not two (the same numbers: the copies are independent).
+        self.gravity = GravityModel(arm, self.control.gravity_mass_scale, rows=len(pair.arms))
         self.gains = self.control.gains(arm)
         self.bilateral: BilateralController | None = None
         self._angles = np.zeros((len(pair.arms), len(pair.follower.joint_names)))

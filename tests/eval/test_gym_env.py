@@ -156,3 +156,23 @@ def test_reset_mid_trial_starts_a_fresh_identical_trial():
     with pytest.raises(ValueError, match="latency"):
         WipingEnv(latency="later")
     assert replace(SHORT).duration_s == 3.0
+
+
+def test_an_evaluation_with_the_model_in_its_own_process_records_the_same_trials(vfil_run):
+    runtime = RuntimeConfig(lead=0.004)
+    plan = EvaluationPlan(methods=("vfil",), heights_m=(0.10,), labels_hz=(1.4,), trials=2)
+    inline = evaluate(plan, Sources(vfil_checkpoint=vfil_run, runtime=runtime), SHORT, workers=1)
+    apart = evaluate(
+        plan,
+        Sources(vfil_checkpoint=vfil_run, runtime=runtime, model_process=True),
+        SHORT,
+        workers=1,
+    )
+    assert len(inline) == len(apart) == 2
+    for a, b in zip(inline, apart, strict=True):
+        got, want = asdict(b), asdict(a)
+        for d in (got, want):  # the wall clock's: speed, and results the loop waited for
+            d.pop("real_time_factor")
+            d["runtime"].pop("late_model_steps")
+        assert got == want
+        assert a.model_steps > 0

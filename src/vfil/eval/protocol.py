@@ -86,6 +86,9 @@ class Sources:
     dataset: Path | None = None
     playback_base_frequency_hz: float = BASE_FREQUENCY_HZ
     threaded_model: bool = False
+    model_process: bool = False
+    """Each trial's model steps in its own process (:mod:`vfil.runtime.model_process`): the same
+    records, another core's time; for one trial at a time (``--workers 1``) on a small machine."""
     runtime: RuntimeConfig = field(default_factory=RuntimeConfig)
     lag_cache: Path | None = None
     leads_s: tuple[tuple[float, float, float], ...] = ()
@@ -210,6 +213,7 @@ def make_leader(
         model_rate_hz=norm.model_rate_hz,
         control_period_s=control_period_s,
         threaded=sources.threaded_model,
+        model_process=sources.model_process,
         interpolation=sources.runtime.interpolation,
         lead_s=lead,
         velocity_reference=sources.runtime.velocity_reference,

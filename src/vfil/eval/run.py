@@ -153,6 +153,8 @@ def _setup(sources: Sources, config: TrialConfig) -> dict[str, object]:
     for key, value in asdict(sources).items():
         if key in ("leads_s", "lag_cache"):  # measured from the rest, or where they are kept
             continue
+        if key == "model_process":  # where the model runs: the same records either way
+            continue
         if isinstance(value, Path):
             manifest = value / "checkpoint.json"
             if manifest.is_file():

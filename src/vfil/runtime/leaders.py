@@ -43,6 +43,7 @@ from vfil.runtime.interpolation import (
     INTERPOLATIONS,
     VELOCITY_REFERENCES,
 )
+from vfil.runtime.model_process import ModelProcess, ModelProcessError
 from vfil.runtime.scheduler import ModelStepScheduler
 from vfil.timebase import BASE_FREQUENCY_HZ, CONTROL_PERIOD_S, MODEL_RATE_HZ, Method, check_method
 
@@ -105,12 +106,18 @@ class ModelLeader:
     label_range_hz: tuple[float, float] | None = None
     """(lowest, highest) label the model's label input is clipped to (Hz); None feeds the
     commanded f. The clock, the velocity scaling and the lead use f either way."""
+    model_process: bool = False
+    """Step the model in its own forked process (:mod:`vfil.runtime.model_process`), on another
+    core and outside the interpreter lock: the same outputs as inline, off the loop's path
+    where the interpolation leaves it a model period (``hold``, ``predictive``)."""
     model_step_control_steps: list[int] = field(default_factory=list, init=False)
     late_model_steps: int = field(default=0, init=False)
     deferred_model_steps: int = field(default=0, init=False)
 
     def __post_init__(self) -> None:
         check_method(self.method)
+        if self.threaded and self.model_process:
+            raise ValueError("threaded and model_process: choose one place for the model to run")
         if self.interpolation not in INTERPOLATIONS:
             raise ValueError(
                 f"interpolation={self.interpolation!r}: expected one of {', '.join(INTERPOLATIONS)}"
@@ -150,6 +157,7 @@ class ModelLeader:
         self.velocity_from_model = 1.0 / self.velocity_to_model
         self._input = np.empty(INPUT_SIZE)
         self._executor: ThreadPoolExecutor | None = None
+        self._process: ModelProcess | None = None
         self._pending: np.ndarray | Future | None = None
         self._current: JointState | None = None
         self._last_output: np.ndarray | None = None
@@ -183,7 +191,12 @@ class ModelLeader:
 
     def start(self, follower: JointState) -> None:
         """Resets the model and the clock; the follower holds still until the first output."""
-        self.policy.reset()
+        if self.model_process:
+            if self._process is None:
+                self._process = ModelProcess(self.policy)
+            self._process.reset()
+        else:
+            self.policy.reset()
         self.scheduler.reset()
         self.model_step_control_steps = []
         self.late_model_steps = 0
@@ -260,7 +273,11 @@ class ModelLeader:
         if isinstance(pending, Future):
             if not pending.done():
                 self.late_model_steps += 1  # the model overran its budget: wait for it
-            pending = pending.result()
+            try:
+                pending = pending.result()
+            except (ValueError, ModelProcessError) as exc:  # from the model's own process
+                self._pending = None
+                raise PolicyError(str(exc)) from exc
         self._pending = None
         if pending is not None:
             self._last_output = pending
@@ -270,7 +287,9 @@ class ModelLeader:
         x = self.encode(follower)
         self._score_follower_prediction(x)
         self.model_step_control_steps.append(control_step)
-        if self._executor is not None:
+        if self._process is not None:
+            self._pending = self._process.submit(x)
+        elif self._executor is not None:
             self._pending = self._executor.submit(self._step_policy, x)
         else:
             self._pending = self._step_policy(x)
@@ -443,6 +462,9 @@ class ModelLeader:
             busy = isinstance(pending, Future) and not pending.done()
             self._executor.shutdown(wait=not busy, cancel_futures=True)
             self._executor = None
+        if self._process is not None:
+            self._process.close()
+            self._process = None
 
 
 @dataclass

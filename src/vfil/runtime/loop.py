@@ -169,11 +169,12 @@ class AutonomousLoop:
                 supervisor.fault(k, "exception")
             raise
         finally:
+            elapsed = time.perf_counter() - start  # the periods' time, not the leader's cleanup
             leader.close()
         late_model = getattr(leader, "late_model_steps", 0)
         return LoopStats(
             control_steps=steps_done,
-            wall_time_s=time.perf_counter() - start,
+            wall_time_s=elapsed,
             simulated_time_s=steps_done * ts,
             overruns=clock.overruns + late_model,
             worst_step_s=worst,
