@@ -221,8 +221,9 @@ def main() -> None:
         "model work per model step (step + prepare, median): "
         + ", ".join(f"{k} {v:.0f} us" for k, v in work.items())
         + "; bound = physics / (physics + that work per control step), loop cost excluded; "
-        "own physics = the share of the run's wall time spent in its own mj_step calls (the "
-        "rate as a fraction of that run's physics, whose cost moves with the arm's state)"
+        "x same traj. = the rate against mj_step alone on the run's own trajectory, replayed "
+        "on a shadow world every 100 steps (the ratio to trust); own physics = the share of "
+        "the run's time spent in its own mj_step calls; both median (range) over the repeats"
     )
 
 
