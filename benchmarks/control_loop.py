@@ -14,8 +14,8 @@ and, measured in the same run, for the physics alone (the floor the loop cannot 
 
 The blocks are interleaved with each other and the best of ``--repeats`` is kept. "own physics"
 is the share of the compiled loop's time spent in its own ``mj_step`` calls (timed around
-each): lower than the ratio above because the loop's physics runs with caches the controller
-has just used.
+each): a little higher than the ratio above, because the loop's own physics runs with caches
+the controller has just used, and so runs slower than the shadow's.
 """
 
 from __future__ import annotations

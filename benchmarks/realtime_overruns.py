@@ -43,8 +43,9 @@ def main() -> None:
     torch.set_num_threads(1)
     if args.checkpoint is not None:
         policy = StepPolicy.from_checkpoint(args.checkpoint)
-        args.preset = f"{policy.config.num_layers} x {policy.config.hidden_size} (trained)"
+        model_name = f"{policy.config.num_layers} x {policy.config.hidden_size} (trained)"
     else:
+        model_name = args.preset
         torch.manual_seed(0)
         rng = np.random.default_rng(0)
         scaler = ChannelScaler.fit(rng.normal(size=(256, 22)), rng.normal(size=(256, 42)) * 0.01)
@@ -52,7 +53,7 @@ def main() -> None:
     supervisor = SupervisorConfig.preset("quick" if args.checkpoint else "off")
     print(
         f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
-        f"load {os.getloadavg()[0]:.2f}; {args.preset} model, {args.frequency:g} Hz, "
+        f"load {os.getloadavg()[0]:.2f}; {model_name} model, {args.frequency:g} Hz, "
         f"{args.seconds:g} s per mode; model on its own {'process' if args.process else 'thread'}"
     )
     print(
