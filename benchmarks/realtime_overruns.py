@@ -27,7 +27,7 @@ from vfil.model import F2FL, ChannelScaler, ModelConfig, StepPolicy
 from vfil.rig import Rig
 from vfil.runtime.interpolation import INTERPOLATIONS
 from vfil.runtime.leaders import ModelLeader
-from vfil.runtime.loop import AutonomousLoop
+from vfil.runtime.loop import AutonomousLoop, LoopStats
 from vfil.supervisor import Supervisor, SupervisorConfig
 
 
@@ -60,10 +60,9 @@ def main() -> None:
         f"{'mode':<18}{'steps':>8}{'overruns':>10}{'late model':>12}{'deferred':>10}"
         f"{'worst ms':>10}"
     )
-    variants = [(mode, True) for mode in INTERPOLATIONS] + [("ramp", False)]
-    # Warm up (the kernels' cache, the first model steps, page faults): 1 s, not printed.
-    variants.insert(0, ("hold", None))
-    for mode, wait in variants:
+
+    def run(mode: str, wait: bool, seconds: float) -> tuple[LoopStats, ModelLeader]:
+        """One real-time run of ``seconds`` in interpolation ``mode``."""
         rig = Rig(trial_rig_config(TrialSpec("vfil", 0.10, 0.6, 0, 1), TrialConfig()))
         leader = ModelLeader(
             policy,
@@ -72,13 +71,14 @@ def main() -> None:
             threaded=not args.process,
             model_process=args.process,
             interpolation=mode,
-            wait_for_model=wait is not False,
+            wait_for_model=wait,
         )
         loop = AutonomousLoop(rig.sim, rig.follower_controller(), leader, Supervisor(supervisor))
-        seconds = 1.0 if wait is None else args.seconds
-        stats = loop.run(round(seconds / rig.sim.control_period_s), realtime=True)
-        if wait is None:
-            continue
+        return loop.run(round(seconds / rig.sim.control_period_s), realtime=True), leader
+
+    run("hold", True, 1.0)  # warm up (the kernels' cache, the first model steps, page faults)
+    for mode, wait in [(mode, True) for mode in INTERPOLATIONS] + [("ramp", False)]:
+        stats, leader = run(mode, wait, args.seconds)
         name = mode if wait else f"{mode} (no wait)"
         if stats.failure is not None:
             print(f"{name:<18}{stats.control_steps:>8d}  stopped early: {stats.failure}")

@@ -151,9 +151,9 @@ def _setup(sources: Sources, config: TrialConfig) -> dict[str, object]:
     and the SHA-256 of their manifest), the dataset, the runtime, the trial and the scene."""
     out: dict[str, object] = {}
     for key, value in asdict(sources).items():
-        if key in ("leads_s", "lag_cache"):  # measured from the rest, or where they are kept
-            continue
-        if key == "model_process":  # where the model runs: the same records either way
+        # Measured from the rest, where they are kept, and where the model runs: the same
+        # records either way.
+        if key in ("leads_s", "lag_cache", "model_process"):
             continue
         if isinstance(value, Path):
             manifest = value / "checkpoint.json"
