@@ -10,6 +10,13 @@ that stops early is reported as such, not counted),
 and prints late control periods and late model steps: ``hold`` and ``predictive`` give the
 model a whole model period, ``ramp`` one control period (its output is needed from the next
 control step on).
+
+Before each mode a **floor** run paces a loop that does nothing but spin ``--floor-work-us``
+per period on the same :class:`WallClock` for as long: the late periods a loop with no model,
+no physics and no Python work beyond the clock still has on this host. Beside each row, the
+time the hypervisor took from this machine's CPUs while it ran ("steal", from /proc/stat, where
+the kernel reports it): a virtual machine whose vCPU is descheduled for milliseconds misses
+deadlines whatever runs on it.
 """
 
 from __future__ import annotations
@@ -17,6 +24,7 @@ from __future__ import annotations
 import argparse
 import os
 import platform
+import time
 from pathlib import Path
 
 import numpy as np
@@ -25,10 +33,37 @@ import torch
 from vfil.eval.trial import TrialConfig, TrialSpec, trial_rig_config
 from vfil.model import F2FL, ChannelScaler, ModelConfig, StepPolicy
 from vfil.rig import Rig
+from vfil.robot.clock import WallClock
 from vfil.runtime.interpolation import INTERPOLATIONS
 from vfil.runtime.leaders import ModelLeader
 from vfil.runtime.loop import AutonomousLoop, LoopStats
 from vfil.supervisor import Supervisor, SupervisorConfig
+from vfil.timebase import CONTROL_PERIOD_S
+
+
+def steal_s() -> float:
+    """CPU time the hypervisor took from this machine's CPUs so far (s, all CPUs); NaN unknown."""
+    try:
+        with open("/proc/stat") as stat:
+            fields = stat.readline().split()
+        return int(fields[8]) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return float("nan")
+
+
+def floor_run(seconds: float, work_s: float, period_s: float) -> tuple[int, float]:
+    """Late periods and the longest work (s) of a loop that only spins ``work_s`` per period."""
+    clock = WallClock(period_s)
+    now = time.perf_counter
+    worst = 0.0
+    clock.start()
+    for _ in range(round(seconds / period_s)):
+        tick = now()
+        while now() - tick < work_s:
+            pass
+        worst = max(worst, now() - tick)  # the period's work, as the loop's worst step
+        clock.wait()
+    return clock.overruns, worst
 
 
 def main() -> None:
@@ -39,6 +74,9 @@ def main() -> None:
     parser.add_argument("--preset", default="paper", choices=("paper", "quick"))
     parser.add_argument("--process", action="store_true", help="the model in its own process")
     parser.add_argument("--checkpoint", type=Path, default=None, help="a trained checkpoint")
+    parser.add_argument(
+        "--floor-work-us", type=float, default=300.0, help="work per period of the floor run (µs)"
+    )
     args = parser.parse_args()
     torch.set_num_threads(1)
     if args.checkpoint is not None:
@@ -58,7 +96,7 @@ def main() -> None:
     )
     print(
         f"{'mode':<18}{'steps':>8}{'overruns':>10}{'late model':>12}{'deferred':>10}"
-        f"{'worst ms':>10}"
+        f"{'worst ms':>10}{'steal ms':>10}"
     )
 
     def run(mode: str, wait: bool, seconds: float) -> tuple[LoopStats, ModelLeader]:
@@ -77,8 +115,18 @@ def main() -> None:
         return loop.run(round(seconds / rig.sim.control_period_s), realtime=True), leader
 
     run("hold", True, 1.0)  # warm up (the kernels' cache, the first model steps, page faults)
+    period_s = CONTROL_PERIOD_S
     for mode, wait in [(mode, True) for mode in INTERPOLATIONS] + [("ramp", False)]:
+        stolen = steal_s()
+        late, worst = floor_run(args.seconds, args.floor_work_us * 1e-6, period_s)
+        stolen = steal_s() - stolen
+        print(
+            f"{'  floor':<18}{round(args.seconds / period_s):>8d}{late:>10d}{'':>12}{'':>10}"
+            f"{worst * 1e3:>10.2f}{stolen * 1e3:>10.0f}"
+        )
+        stolen = steal_s()
         stats, leader = run(mode, wait, args.seconds)
+        stolen = steal_s() - stolen
         name = mode if wait else f"{mode} (no wait)"
         if stats.failure is not None:
             print(f"{name:<18}{stats.control_steps:>8d}  stopped early: {stats.failure}")
@@ -86,7 +134,7 @@ def main() -> None:
         print(
             f"{name:<18}{stats.control_steps:>8d}{stats.overruns - leader.late_model_steps:>10d}"
             f"{leader.late_model_steps:>12d}{leader.deferred_model_steps:>10d}"
-            f"{stats.worst_step_s * 1e3:>10.2f}"
+            f"{stats.worst_step_s * 1e3:>10.2f}{stolen * 1e3:>10.0f}"
         )
 
 
