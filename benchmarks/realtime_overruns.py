@@ -115,13 +115,13 @@ def main() -> None:
         return loop.run(round(seconds / rig.sim.control_period_s), realtime=True), leader
 
     run("hold", True, 1.0)  # warm up (the kernels' cache, the first model steps, page faults)
-    period_s = CONTROL_PERIOD_S
     for mode, wait in [(mode, True) for mode in INTERPOLATIONS] + [("ramp", False)]:
         stolen = steal_s()
-        late, worst = floor_run(args.seconds, args.floor_work_us * 1e-6, period_s)
+        late, worst = floor_run(args.seconds, args.floor_work_us * 1e-6, CONTROL_PERIOD_S)
         stolen = steal_s() - stolen
+        periods = round(args.seconds / CONTROL_PERIOD_S)
         print(
-            f"{'  floor':<18}{round(args.seconds / period_s):>8d}{late:>10d}{'':>12}{'':>10}"
+            f"{'  floor':<18}{periods:>8d}{late:>10d}{'':>12}{'':>10}"
             f"{worst * 1e3:>10.2f}{stolen * 1e3:>10.0f}"
         )
         stolen = steal_s()
