@@ -304,8 +304,8 @@ training seeds against 29/54 for the preset; sampled observations, 25/54 average
 ω and τ averaged over the model period (11/18 against 6/18 sampled and 8/18 with two feedback
 passes, one training seed). Four feedback passes probed better for both methods in a later
 stop (VFIL 44/54 against 38, CFIL 39/54 against 31, three seeds each) but are not yet the
-default: they train ≈ 1.5 × as long, and the default `reproduce` has not been re-timed with
-them (docs/training.md)."""
+default: they train ≈ 1.5 × as long, and the default `reproduce` took 22 min with them, over
+its 20-minute budget (docs/training.md)."""
 
 
 def learning_rate_at(config: TrainConfig, epoch: int) -> float:
