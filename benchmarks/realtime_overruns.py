@@ -25,7 +25,9 @@ import argparse
 import os
 import platform
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import TypeVar
 
 import numpy as np
 import torch
@@ -40,6 +42,8 @@ from vfil.runtime.loop import AutonomousLoop, LoopStats
 from vfil.supervisor import Supervisor, SupervisorConfig
 from vfil.timebase import CONTROL_PERIOD_S
 
+T = TypeVar("T")
+
 
 def steal_s() -> float:
     """CPU time the hypervisor took from this machine's CPUs so far (s, all CPUs); NaN unknown."""
@@ -49,6 +53,13 @@ def steal_s() -> float:
         return int(fields[8]) / os.sysconf("SC_CLK_TCK")
     except (OSError, IndexError, ValueError):
         return float("nan")
+
+
+def with_steal(fn: Callable[..., T], *args: object) -> tuple[T, float]:
+    """``fn(*args)``'s result and the hypervisor's steal time (s) while it ran."""
+    before = steal_s()
+    result = fn(*args)
+    return result, steal_s() - before
 
 
 def floor_run(seconds: float, work_s: float, period_s: float) -> tuple[int, float]:
@@ -115,18 +126,16 @@ def main() -> None:
         return loop.run(round(seconds / rig.sim.control_period_s), realtime=True), leader
 
     run("hold", True, 1.0)  # warm up (the kernels' cache, the first model steps, page faults)
+    periods = round(args.seconds / CONTROL_PERIOD_S)
     for mode, wait in [(mode, True) for mode in INTERPOLATIONS] + [("ramp", False)]:
-        stolen = steal_s()
-        late, worst = floor_run(args.seconds, args.floor_work_us * 1e-6, CONTROL_PERIOD_S)
-        stolen = steal_s() - stolen
-        periods = round(args.seconds / CONTROL_PERIOD_S)
+        (late, worst), stolen = with_steal(
+            floor_run, args.seconds, args.floor_work_us * 1e-6, CONTROL_PERIOD_S
+        )
         print(
             f"{'  floor':<18}{periods:>8d}{late:>10d}{'':>12}{'':>10}"
             f"{worst * 1e3:>10.2f}{stolen * 1e3:>10.0f}"
         )
-        stolen = steal_s()
-        stats, leader = run(mode, wait, args.seconds)
-        stolen = steal_s() - stolen
+        (stats, leader), stolen = with_steal(run, mode, wait, args.seconds)
         name = mode if wait else f"{mode} (no wait)"
         if stats.failure is not None:
             print(f"{name:<18}{stats.control_steps:>8d}  stopped early: {stats.failure}")
