@@ -1,6 +1,7 @@
 """`vfil reproduce --preset smoke`: the whole pipeline, and the files and schema it writes."""
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -76,6 +77,7 @@ def test_tables_plots_and_report(smoke_run):
         "## Wall time",
         "success criterion: contact lost when the normal force is below",
         "operator pace `natural`",
+        "training recipes (docs/training.md): VFIL teacher forcing, sampled observations",
     ):
         assert needle in report
 
@@ -149,6 +151,8 @@ def test_reproduce_again_into_its_own_output_is_refused_before_it_touches_anythi
         {},
         {"operator_pace": "beat"},
         {"train_seeds": 3, "select": True, "seed": 7, "trials": 2, "preset": "smoke"},
+        {"feedback_passes": 4, "feedback_prob": 0.75},
+        {"feedback_passes": 0},
     ],
 )
 def test_the_reports_command_line_makes_the_same_run(tmp_path, changes):
@@ -163,6 +167,55 @@ def test_the_reports_command_line_makes_the_same_run(tmp_path, changes):
     argv = shlex.split(reproduce_command(config.out, config))
     assert argv[:2] == ["vfil", "reproduce"]
     args = build_parser().parse_args(argv[1:])
-    for name in ("preset", "seed", "trials", "train_seeds", "select", "operator_pace"):
+    for name in (
+        "preset",
+        "seed",
+        "trials",
+        "train_seeds",
+        "select",
+        "operator_pace",
+        "feedback_passes",
+        "feedback_prob",
+    ):
         assert getattr(args, name) == getattr(config, name), name
     assert Path(args.out) == config.out
+
+
+def test_the_feedback_options_reach_both_methods_training_and_keep_the_rest_of_each_recipe(
+    smoke_run, tmp_path
+):
+    """`--feedback-passes` / `--feedback-prob` replace those two fields for both methods; each
+    method keeps the rest of its recipe (quick CFIL its averaged observations)."""
+    from vfil.reproduce import ReproduceConfig, _train_both, pipeline_stages
+
+    quick = pipeline_stages(ReproduceConfig(out=tmp_path, feedback_passes=4, feedback_prob=0.75))
+    for method in ("vfil", "cfil"):
+        c = quick.training(method, seed=1)
+        assert (c.feedback_passes, c.feedback_prob, c.seed) == (4, 0.75, 1)
+    assert quick.training("cfil").normalization.average_observations
+    assert not quick.training("vfil").normalization.average_observations
+    default = pipeline_stages(ReproduceConfig(out=tmp_path))
+    assert [default.training(m).feedback_passes for m in ("vfil", "cfil")] == [2, 0]
+
+    config = ReproduceConfig(out=tmp_path, preset="smoke", workers=1, feedback_passes=1)
+    config = replace(config, show_progress=False)
+    _train_both(smoke_run / "demos", tmp_path, 0, False, config)
+    for method in ("vfil", "cfil"):
+        run = json.loads((tmp_path / "runs" / method / "run.json").read_text())
+        assert run["config"]["feedback_passes"] == 1, method
+
+
+@pytest.mark.parametrize(
+    ("changes", "message"),
+    [({"feedback_passes": -1}, "feedback_passes"), ({"feedback_prob": 1.5}, "feedback_prob")],
+)
+def test_a_bad_recipe_option_is_refused_before_anything_is_written(tmp_path, changes, message):
+    out = tmp_path / "r"
+    flag = "--" + next(iter(changes)).replace("_", "-")
+    argv = ["reproduce", "--out", str(out), "--preset", "smoke", "--quiet", flag]
+    with pytest.raises(ValueError, match=message):
+        from vfil.reproduce import ReproduceConfig
+
+        ReproduceConfig(out=out, **changes)
+    assert main([*argv, str(next(iter(changes.values())))]) == 2
+    assert not out.exists()

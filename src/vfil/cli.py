@@ -638,6 +638,8 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         train_seeds=args.train_seeds,
         select=args.select,
         operator_pace=args.operator_pace,
+        feedback_passes=args.feedback_passes,
+        feedback_prob=args.feedback_prob,
     )
     with output_lock(args.out, "reproduce", beside=True):
         report = reproduce(config)
@@ -1033,6 +1035,21 @@ def build_parser() -> argparse.ArgumentParser:
         default="natural",
         help="how the operator model paces the phases before the wipe in the demonstrations "
         "(as `vfil collect --operator-pace`; default natural)",
+    )
+    rep.add_argument(
+        "--feedback-passes",
+        type=int,
+        default=None,
+        help="self-feedback passes for both methods' training, as `vfil train --feedback-passes` "
+        "(default: each method's chosen recipe, 2 for quick VFIL and 0 for CFIL; "
+        "docs/training.md measures 4)",
+    )
+    rep.add_argument(
+        "--feedback-prob",
+        type=float,
+        default=None,
+        help="probability per step that a feedback pass replaces a follower input, 0 to 1 "
+        "(default: preset, 0.5)",
     )
     rep.add_argument("--quiet", action="store_true", help="no progress bars")
     rep.set_defaults(func=_cmd_reproduce)

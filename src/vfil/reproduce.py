@@ -27,6 +27,7 @@ import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Any
 
 from vfil.atomic import write_json_atomically, write_text_atomically
 from vfil.eval.protocol import EvaluationPlan, Sources
@@ -47,6 +48,7 @@ from vfil.processes import die_with_parent
 from vfil.render import watch_evaluation
 from vfil.teleop.collect import collect_to_directory
 from vfil.teleop.operator import PACES
+from vfil.train import TrainConfig
 
 
 @dataclass(frozen=True)
@@ -69,6 +71,11 @@ class ReproduceConfig:
     """Seed of the bootstrap's resampling."""
     operator_pace: str = "natural"
     """How the operator model paces the phases before the wipe (:data:`PACES`)."""
+    feedback_passes: int | None = None
+    """Self-feedback passes for both methods' training; None keeps each method's recipe
+    (:data:`vfil.train.config.METHOD_RECIPES`)."""
+    feedback_prob: float | None = None
+    """Probability per step that a feedback pass replaces a follower input; None: the preset's."""
 
     def __post_init__(self) -> None:
         if self.preset not in PRESETS:
@@ -85,14 +92,25 @@ class ReproduceConfig:
             raise ValueError(
                 f"operator_pace={self.operator_pace!r}: expected one of {', '.join(PACES)}"
             )
+        pipeline_stages(self).training("vfil")  # a bad recipe option is refused here, not later
+
+    @property
+    def training_overrides(self) -> dict[str, Any]:
+        """The training fields these options replace, for both methods alike."""
+        given = {"feedback_passes": self.feedback_passes, "feedback_prob": self.feedback_prob}
+        return {name: value for name, value in given.items() if value is not None}
 
 
 def pipeline_stages(config: ReproduceConfig) -> Preset:
     """What each stage runs: the preset at the pipeline's seed and trials, with its options
-    (the operator's pace) applied."""
+    (the operator's pace, the training recipe's feedback) applied."""
     stages = preset(config.preset, config.seed, config.trials)
     operator = replace(stages.collection.operator, pace=config.operator_pace)
-    return replace(stages, collection=replace(stages.collection, operator=operator))
+    return replace(
+        stages,
+        collection=replace(stages.collection, operator=operator),
+        training_overrides={**stages.training_overrides, **config.training_overrides},
+    )
 
 
 def _versions() -> dict[str, str]:
@@ -123,11 +141,10 @@ def _parallel_training(config: ReproduceConfig) -> bool:
     return (config.workers or os.cpu_count() or 1) >= 2 and sys.platform.startswith("linux")
 
 
-def _train_one(demos: Path, run_dir: Path, method: str, seed: int, name: str, progress: bool):
-    """One training run of the pipeline (a process-pool job): the preset at this seed."""
+def _train_one(demos: Path, run_dir: Path, method: str, train_config: TrainConfig, progress: bool):
+    """One training run of the pipeline (a process-pool job)."""
     from vfil.train import train
 
-    train_config = preset(name).training(method, seed=seed)
     return train(demos, run_dir, method, train_config, progress=progress)
 
 
@@ -137,18 +154,18 @@ def _train_both(demos: Path, out: Path, seed: int, multi: bool, config: Reproduc
         m: out / "runs" / m / f"seed_{seed}" if multi else out / "runs" / m
         for m in ("vfil", "cfil")
     }
+    stages = pipeline_stages(config)
+    configs = {m: stages.training(m, seed=seed) for m in dirs}
     if not _parallel_training(config):
         return {
-            m: _train_one(demos, d, m, seed, config.preset, config.show_progress)
-            for m, d in dirs.items()
+            m: _train_one(demos, d, m, configs[m], config.show_progress) for m, d in dirs.items()
         }
     context = mp.get_context("fork")
     with ProcessPoolExecutor(
         max_workers=2, mp_context=context, initializer=die_with_parent
     ) as pool:
         futures = {
-            m: pool.submit(_train_one, demos, d, m, seed, config.preset, False)
-            for m, d in dirs.items()
+            m: pool.submit(_train_one, demos, d, m, configs[m], False) for m, d in dirs.items()
         }
         return {m: f.result() for m, f in futures.items()}
 
@@ -254,6 +271,10 @@ def reproduce_command(out: Path, config: ReproduceConfig) -> str:
     flags += " --select" if config.select else ""
     if config.operator_pace != ReproduceConfig.operator_pace:
         flags += f" --operator-pace {config.operator_pace}"
+    if config.feedback_passes is not None:
+        flags += f" --feedback-passes {config.feedback_passes}"
+    if config.feedback_prob is not None:
+        flags += f" --feedback-prob {config.feedback_prob:g}"
     return (
         f"vfil reproduce --out {out} --preset {config.preset} --seed {config.seed}"
         f" --trials {config.trials}{flags}"
@@ -360,6 +381,25 @@ def _criterion_line(trial: TrialConfig) -> str:
         f"wiping after the grasp; on tempo within ±{task.tempo_tolerance * 100:g} % of the "
         f"label; eraser contact model `{scene.eraser_contact}`"
     )
+
+
+def _recipe_line(config: ReproduceConfig) -> str:
+    """Each method's training recipe in a phrase: what the runs were trained with."""
+    stages = pipeline_stages(config)
+    parts = []
+    for method in ("vfil", "cfil"):
+        c = stages.training(method)
+        feedback = (
+            f"{c.feedback_passes} self-feedback pass(es) at p = {c.feedback_prob:g}"
+            if c.feedback_passes
+            else "teacher forcing"
+        )
+        observations = "averaged" if c.normalization.average_observations else "sampled"
+        parts.append(
+            f"{method.upper()} {feedback}, {observations} observations, torque noise "
+            f"{c.torque_noise_std:g}, label noise {c.label_noise_std:g}, {c.max_epochs} epochs"
+        )
+    return "; ".join(parts)
 
 
 def _settings_file(evaluation: Path) -> Path:
@@ -505,6 +545,7 @@ def write_report(
         f"- trials per cell: {plan.trials}; workers: {config.workers or os.cpu_count()}",
         f"- demonstrations: operator pace `{config.operator_pace}` before the wipe "
         "(docs/demonstrations.md)",
+        f"- training recipes (docs/training.md): {_recipe_line(config)}",
         f"- runtime (Algorithm 2's delivery): {_runtime_line(_settings_file(out / 'eval'))}",
         f"- success criterion: {_criterion_line(trial_config or TrialConfig())}",
         f"- software: {json.dumps(_versions())}",
