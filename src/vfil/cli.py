@@ -1002,7 +1002,8 @@ def build_parser() -> argparse.ArgumentParser:
         description="Collects the 18 demonstrations, trains F2FL by VFIL and by CFIL, runs the "
         "paper's protocol for VFIL, CFIL and playback, and writes DIR/report.md with Table I "
         "for each method, the achieved-frequency plots and the settings (preset, seeds, "
-        "software versions, machine). The quick preset takes about 11 minutes on 2 cores; "
+        "software versions, machine). The quick preset takes 11–21 minutes on 2 cores "
+        "(machines differ); "
         "--preset paper uses the published model size (a GPU is advisable).",
     )
     rep.add_argument("--out", required=True, type=output_directory, help="output directory")

@@ -302,10 +302,11 @@ heights, 3 trials per cell, trial seed 1000, never the evaluation's) of each can
 keeping the one with the most successes. Quick VFIL: two self-feedback passes (39/54 over three
 training seeds against 29/54 for the preset; sampled observations, 25/54 averaged). Quick CFIL:
 ω and τ averaged over the model period (11/18 against 6/18 sampled and 8/18 with two feedback
-passes, one training seed). Four feedback passes probed better for both methods in a later
-stop (VFIL 44/54 against 38, CFIL 39/54 against 31, three seeds each) but are not yet the
-default: they train ≈ 1.5 × as long, and the default `reproduce` took 22 min with them, over
-its 20-minute budget (docs/training.md)."""
+passes, one training seed). Four feedback passes probed better for both methods on the
+beat-paced demonstrations (VFIL 44/54 against 38, CFIL 39/54 against 31, three seeds each) but
+not on the default ones (VFIL 13/18 against 13, CFIL 7/18 against 12, training seed 0), so they
+stay an option (``--feedback-passes 4``); they cost 11 % more of a timed ``reproduce``
+(docs/training.md)."""
 
 
 def learning_rate_at(config: TrainConfig, epoch: int) -> float:
