@@ -1,7 +1,6 @@
 """`vfil reproduce --preset smoke`: the whole pipeline, and the files and schema it writes."""
 
 import json
-from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -197,8 +196,9 @@ def test_the_feedback_options_reach_both_methods_training_and_keep_the_rest_of_e
     default = pipeline_stages(ReproduceConfig(out=tmp_path))
     assert [default.training(m).feedback_passes for m in ("vfil", "cfil")] == [2, 0]
 
-    config = ReproduceConfig(out=tmp_path, preset="smoke", workers=1, feedback_passes=1)
-    config = replace(config, show_progress=False)
+    config = ReproduceConfig(
+        out=tmp_path, preset="smoke", workers=1, feedback_passes=1, show_progress=False
+    )
     _train_both(smoke_run / "demos", tmp_path, 0, False, config)
     for method in ("vfil", "cfil"):
         run = json.loads((tmp_path / "runs" / method / "run.json").read_text())
@@ -210,12 +210,13 @@ def test_the_feedback_options_reach_both_methods_training_and_keep_the_rest_of_e
     [({"feedback_passes": -1}, "feedback_passes"), ({"feedback_prob": 1.5}, "feedback_prob")],
 )
 def test_a_bad_recipe_option_is_refused_before_anything_is_written(tmp_path, changes, message):
-    out = tmp_path / "r"
-    flag = "--" + next(iter(changes)).replace("_", "-")
-    argv = ["reproduce", "--out", str(out), "--preset", "smoke", "--quiet", flag]
-    with pytest.raises(ValueError, match=message):
-        from vfil.reproduce import ReproduceConfig
+    from vfil.reproduce import ReproduceConfig
 
+    out = tmp_path / "r"
+    with pytest.raises(ValueError, match=message):
         ReproduceConfig(out=out, **changes)
-    assert main([*argv, str(next(iter(changes.values())))]) == 2
+    ((name, value),) = changes.items()
+    flag = "--" + name.replace("_", "-")
+    argv = ["reproduce", "--out", str(out), "--preset", "smoke", "--quiet", flag, str(value)]
+    assert main(argv) == 2
     assert not out.exists()
