@@ -304,8 +304,8 @@ training seeds against 29/54 for the preset; sampled observations, 25/54 average
 ω and τ averaged over the model period (11/18 against 6/18 sampled and 8/18 with two feedback
 passes, one training seed). Four feedback passes probed better for both methods on the
 beat-paced demonstrations (VFIL 44/54 against 38, CFIL 39/54 against 31, three seeds each) but
-not on the default ones (VFIL 13/18 against 13, CFIL 7/18 against 12, training seed 0), so they
-stay an option (``--feedback-passes 4``); they cost 11 % more of a timed ``reproduce``
+not on the default ones (VFIL 20/36 against 22, CFIL 18/36 against 23, training seeds 0 and 1),
+so they stay an option (``--feedback-passes 4``); they cost 11 % more of a timed ``reproduce``
 (docs/training.md)."""
 
 
