@@ -48,7 +48,7 @@ from vfil.processes import die_with_parent
 from vfil.render import watch_evaluation
 from vfil.teleop.collect import collect_to_directory
 from vfil.teleop.operator import PACES
-from vfil.train import TrainConfig
+from vfil.train import TrainConfig, train, validate_run
 
 
 @dataclass(frozen=True)
@@ -143,8 +143,6 @@ def _parallel_training(config: ReproduceConfig) -> bool:
 
 def _train_one(demos: Path, run_dir: Path, method: str, train_config: TrainConfig, progress: bool):
     """One training run of the pipeline (a process-pool job)."""
-    from vfil.train import train
-
     return train(demos, run_dir, method, train_config, progress=progress)
 
 
@@ -172,8 +170,6 @@ def _train_both(demos: Path, out: Path, seed: int, multi: bool, config: Reproduc
 
 def reproduce(config: ReproduceConfig) -> Path:
     """Runs the whole pipeline into ``config.out`` and returns the path of report.md."""
-    from vfil.train import validate_run
-
     out = config.out
     earlier = [p.name for p in (out / "demos" / "dataset.json", out / "runs") if p.exists()]
     if earlier:
