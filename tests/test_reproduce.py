@@ -220,3 +220,111 @@ def test_a_bad_recipe_option_is_refused_before_anything_is_written(tmp_path, cha
     argv = ["reproduce", "--out", str(out), "--preset", "smoke", "--quiet", flag, str(value)]
     assert main(argv) == 2
     assert not out.exists()
+
+
+def _records(path: Path) -> list[dict]:
+    """results.json without the wall-clock field."""
+    records = json.loads(path.read_text())
+    for record in records:
+        record.pop("real_time_factor")
+    return records
+
+
+def test_trials_run_ahead_of_an_evaluation_are_the_records_and_traces_it_makes(smoke_run, tmp_path):
+    """reproduce runs CFIL's and playback's trials while VFIL still trains: run so, and then
+    joined by `run_evaluation(ahead=...)`, they make the records and traces of one evaluation."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    import numpy as np
+
+    from vfil.eval.protocol import Sources
+    from vfil.eval.run import run_evaluation, run_trials_while
+    from vfil.reproduce import ReproduceConfig, pipeline_stages
+
+    stages = pipeline_stages(ReproduceConfig(out=tmp_path, preset="smoke"))
+    plan, trial = stages.evaluation_plan, stages.trial
+    runs, demos = smoke_run / "runs", smoke_run / "demos"
+    cfil = Sources(cfil_checkpoint=runs / "cfil" / "best", dataset=demos, lag_cache=tmp_path / "l")
+    specs = [s for s in plan.specs() if s.method in ("cfil", "playback")]
+    out = tmp_path / "eval"
+    with ProcessPoolExecutor(max_workers=1) as pool:
+        answers = iter([True, True, True, False])  # the check before, then one per trial
+        stopped = run_trials_while(lambda: next(answers), pool.submit, out, specs, cfil, trial)
+        assert list(stopped) == [specs[0].name, specs[1].name]
+        for trace in (out / "traces").glob("*.npz"):
+            trace.unlink()
+        early = run_trials_while(lambda: True, pool.submit, out, specs, cfil, trial)
+    assert sorted(early) == sorted(s.name for s in specs)
+    both = Sources(
+        vfil_checkpoint=runs / "vfil" / "best",
+        cfil_checkpoint=runs / "cfil" / "best",
+        dataset=demos,
+        lag_cache=tmp_path / "l",
+    )
+    results, _ = run_evaluation(out, plan, both, trial, workers=1, show_progress=False, ahead=early)
+    assert [r.method for r in results] == [s.method for s in plan.specs()]
+    assert _records(out / "results.json") == _records(smoke_run / "eval" / "results.json")
+    for spec in plan.specs():
+        ours = np.load(out / "traces" / f"{spec.name}.npz")
+        theirs = np.load(smoke_run / "eval" / "traces" / f"{spec.name}.npz")
+        assert ours.files == theirs.files
+        for key in ours.files:
+            assert np.array_equal(ours[key], theirs[key]), (spec.name, key)
+
+
+def test_trials_ahead_that_the_plan_cannot_keep_are_refused_before_anything_changes(
+    smoke_run, tmp_path
+):
+    from vfil.eval.protocol import Sources
+    from vfil.eval.run import run_evaluation
+    from vfil.eval.trial import TrialResult
+    from vfil.reproduce import ReproduceConfig, pipeline_stages
+
+    stages = pipeline_stages(ReproduceConfig(out=tmp_path, preset="smoke"))
+    record = json.loads((smoke_run / "eval" / "results.json").read_text())[0]
+    sources = Sources(
+        vfil_checkpoint=smoke_run / "runs" / "vfil" / "best",
+        cfil_checkpoint=smoke_run / "runs" / "cfil" / "best",
+        dataset=smoke_run / "demos",
+    )
+    out = tmp_path / "eval"
+    for name in ("vfil_h10_f0.6_t0", "vfil_h99_f0.6_t0"):  # no trace there; not in the plan
+        with pytest.raises(ValueError, match=name):
+            run_evaluation(
+                out,
+                stages.evaluation_plan,
+                sources,
+                stages.trial,
+                workers=1,
+                show_progress=False,
+                ahead={name: TrialResult(**record)},
+            )
+    assert not out.exists()
+
+
+def test_an_ensemble_of_trained_runs_evaluates_as_one_policy(smoke_run, tmp_path, capsys):
+    """`vfil ensemble` then `vfil evaluate --vfil ENS`: an ensemble of one member makes that
+    member's records; of two, its own, with the ensemble file's digest in settings.json."""
+    run, demos = smoke_run / "runs" / "vfil", smoke_run / "demos"
+    cell = ["--methods", "vfil", "--data", str(demos), "--labels", "0.6", "--heights-cm", "10"]
+    cell += ["--trials", "1", "--quiet", "--workers", "1", "--lag-cache", str(tmp_path / "lag")]
+    assert main(["ensemble", str(run), "--out", str(tmp_path / "one")]) == 0
+    assert (
+        main(["ensemble", str(run / "best"), str(run / "last"), "--out", str(tmp_path / "two")])
+        == 0
+    )
+    for name, source in (("single", run), ("one", tmp_path / "one"), ("two", tmp_path / "two")):
+        out = tmp_path / f"eval_{name}"
+        assert main(["evaluate", "--vfil", str(source), *cell, "--out", str(out)]) == 0
+    assert _records(tmp_path / "eval_one" / "results.json") == _records(
+        tmp_path / "eval_single" / "results.json"
+    )
+    settings = json.loads((tmp_path / "eval_two" / "settings.json").read_text())
+    assert settings["setup"]["sources"]["vfil_checkpoint"] == str(tmp_path / "two")
+    assert len(settings["setup"]["sources"]["vfil_checkpoint_sha256"]) == 64
+    capsys.readouterr()
+    assert (
+        main(["ensemble", str(run), str(smoke_run / "runs" / "cfil"), "--out", str(tmp_path / "x")])
+        == 2
+    )
+    assert "method" in capsys.readouterr().err and not (tmp_path / "x").exists()

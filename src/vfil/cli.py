@@ -311,16 +311,23 @@ def _cmd_plot_demos(args: argparse.Namespace) -> int:
 
 def resolve_checkpoint(run: str) -> Path:
     """A training run directory (its best checkpoint) or a checkpoint directory itself
-    (RUN/best, RUN/selected from `vfil select`, RUN/snapshots/epoch_NNN, RUN/last)."""
+    (RUN/best, RUN/selected from `vfil select`, RUN/snapshots/epoch_NNN, RUN/last), or an
+    ensemble directory from `vfil ensemble`."""
+    from vfil.model.ensemble import ENSEMBLE_FILE
+
     path = Path(run)
-    for candidate in (path / "best" / "checkpoint.json", path / "checkpoint.json"):
+    for candidate in (
+        path / "best" / "checkpoint.json",
+        path / "checkpoint.json",
+        path / ENSEMBLE_FILE,
+    ):
         if candidate.is_file():
             return candidate.parent
-    if path.is_file() and path.name == "checkpoint.json":
+    if path.is_file() and path.name in ("checkpoint.json", ENSEMBLE_FILE):
         return path.parent
     raise FileNotFoundError(
-        f"{run}: no checkpoint here (expected RUN/best/checkpoint.json or "
-        "RUN/selected/checkpoint.json)"
+        f"{run}: no checkpoint here (expected RUN/best/checkpoint.json, "
+        f"RUN/selected/checkpoint.json or an ensemble's {ENSEMBLE_FILE} from `vfil ensemble`)"
     )
 
 
@@ -549,6 +556,15 @@ def _cmd_eraser_contact(args: argparse.Namespace) -> int:
     for r in summary["runs"]:
         print(json.dumps(r))
     print(f"figure: {png}")
+    return 0
+
+
+def _cmd_ensemble(args: argparse.Namespace) -> int:
+    from vfil.model.ensemble import write_ensemble
+
+    members = [resolve_checkpoint(run) for run in args.runs]
+    path = write_ensemble(args.out, members)
+    print(f"ensemble of {len(members)} ({', '.join(str(m) for m in members)}): {path}")
     return 0
 
 
@@ -949,6 +965,20 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_render_parser(sub)
 
+    ens = sub.add_parser(
+        "ensemble",
+        help="make one policy of several trained runs: the mean of their outputs each step",
+        description="Writes OUT/ensemble.json naming the checkpoints of RUN... (each RUN its "
+        "best checkpoint, or a checkpoint directory) and the SHA-256 of each. `vfil evaluate "
+        "--vfil OUT` (or --cfil, `vfil sweep`) then runs them as one policy: every member reads "
+        "the same inputs and keeps its own LSTM state; the leader command is the mean of their "
+        "outputs. The members must share the method, the time-wise normalization and the "
+        "training labels; a member changed afterwards is refused when the ensemble loads.",
+    )
+    ens.add_argument("runs", metavar="RUN", nargs="+", help="training runs (or checkpoints)")
+    ens.add_argument("--out", required=True, type=output_directory, help="ensemble directory")
+    ens.set_defaults(func=_cmd_ensemble)
+
     from vfil.eval.selection import DEFAULT_PROBE_SEED
 
     sel = sub.add_parser(
@@ -1002,7 +1032,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Collects the 18 demonstrations, trains F2FL by VFIL and by CFIL, runs the "
         "paper's protocol for VFIL, CFIL and playback, and writes DIR/report.md with Table I "
         "for each method, the achieved-frequency plots and the settings (preset, seeds, "
-        "software versions, machine). The quick preset takes 11–21 minutes on 2 cores "
+        "software versions, machine). The quick preset takes 11–16 minutes on 2 cores "
         "(machines differ); "
         "--preset paper uses the published model size (a GPU is advisable).",
     )

@@ -13,6 +13,11 @@ and a seeded bootstrap over seeds × trials — plus ``eval/statistics.json``. K
 layout (``runs/<method>/``, ``eval/``). ``select`` runs the closed-loop probe of
 :mod:`vfil.eval.selection` on every trained run and evaluates ``RUN/selected`` instead of
 ``RUN/best``; its wall time is a row of the report's wall-time table.
+
+On two or more cores VFIL and CFIL train at once, and when one has finished (CFIL, in about
+half VFIL's time) its trials and playback's run on the core it freed while the other still
+trains; the evaluation then runs the rest. Every trial is a pure function of its seed, so
+``results.json`` and the traces are those of running all trials after training.
 """
 
 from __future__ import annotations
@@ -24,7 +29,7 @@ import os
 import platform
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -39,7 +44,7 @@ from vfil.eval.report import (
     reasons_table,
     seed_totals_table,
 )
-from vfil.eval.run import run_evaluation
+from vfil.eval.run import run_evaluation, run_trials_while
 from vfil.eval.selection import SelectionResult, select_checkpoint
 from vfil.eval.statistics import BOOTSTRAP_RESAMPLES, bootstrap_interval, wilson_interval
 from vfil.eval.trial import TrialConfig, TrialResult
@@ -146,8 +151,31 @@ def _train_one(demos: Path, run_dir: Path, method: str, train_config: TrainConfi
     return train(demos, run_dir, method, train_config, progress=progress)
 
 
-def _train_both(demos: Path, out: Path, seed: int, multi: bool, config: ReproduceConfig) -> dict:
-    """VFIL and CFIL at one training seed: in two processes on a multi-core machine."""
+@dataclass(frozen=True)
+class _Ahead:
+    """The evaluation that follows a seed's training, for the trials that can run before it
+    ends: its directory, plan, sources without checkpoints, and trial settings."""
+
+    out: Path
+    plan: EvaluationPlan
+    sources: Sources
+    trial: TrialConfig
+
+
+def _train_both(
+    demos: Path,
+    out: Path,
+    seed: int,
+    multi: bool,
+    config: ReproduceConfig,
+    ahead: _Ahead | None = None,
+) -> tuple[dict, dict[str, TrialResult]]:
+    """VFIL and CFIL at one training seed: in two processes on a multi-core machine.
+
+    With ``ahead``, once one method has trained, its trials and playback's run one at a time
+    on the core it left idle for as long as the other still trains (CFIL's run is about half
+    of VFIL's); they come back by name, for :func:`run_evaluation`'s ``ahead``.
+    """
     dirs = {
         m: out / "runs" / m / f"seed_{seed}" if multi else out / "runs" / m
         for m in ("vfil", "cfil")
@@ -155,9 +183,10 @@ def _train_both(demos: Path, out: Path, seed: int, multi: bool, config: Reproduc
     stages = pipeline_stages(config)
     configs = {m: stages.training(m, seed=seed) for m in dirs}
     if not _parallel_training(config):
-        return {
+        trained = {
             m: _train_one(demos, d, m, configs[m], config.show_progress) for m, d in dirs.items()
         }
+        return trained, {}
     context = mp.get_context("fork")
     with ProcessPoolExecutor(
         max_workers=2, mp_context=context, initializer=die_with_parent
@@ -165,7 +194,23 @@ def _train_both(demos: Path, out: Path, seed: int, multi: bool, config: Reproduc
         futures = {
             m: pool.submit(_train_one, demos, d, m, configs[m], False) for m, d in dirs.items()
         }
-        return {m: f.result() for m, f in futures.items()}
+        early: dict[str, TrialResult] = {}
+        if ahead is not None:
+            wait(futures.values(), return_when=FIRST_COMPLETED)
+            first = next(m for m, f in futures.items() if f.done())
+            other = futures["cfil" if first == "vfil" else "vfil"]
+            if futures[first].exception() is None:
+                checkpoint = futures[first].result().best_checkpoint
+                early = run_trials_while(
+                    lambda: not other.done(),
+                    pool.submit,
+                    ahead.out,
+                    [s for s in ahead.plan.specs() if s.method in (first, "playback")],
+                    replace(ahead.sources, **{f"{first}_checkpoint": checkpoint}),
+                    ahead.trial,
+                    show_progress=config.show_progress,
+                )
+        return {m: f.result() for m, f in futures.items()}, early
 
 
 def reproduce(config: ReproduceConfig) -> Path:
@@ -199,14 +244,25 @@ def reproduce(config: ReproduceConfig) -> Path:
     multi = config.train_seeds > 1
     seeds = [config.seed + i for i in range(config.train_seeds)]
     by_seed: dict[int, list[TrialResult]] = {}
+    lag_cache = out / "eval" / "tracking_lag.json"
     for seed in seeds:
         chosen = {}
+        plan = evaluation_plan
+        if multi and seed != seeds[0]:  # playback does not depend on the training seed
+            plan = replace(plan, methods=tuple(m for m in plan.methods if m != "playback"))
+        evaluation = out / "eval" / f"seed_{seed}" if multi else out / "eval"
+        # Selection picks each run's checkpoint after both have trained: nothing can run ahead.
+        ahead = (
+            None
+            if config.select
+            else _Ahead(evaluation, plan, Sources(dataset=demos, lag_cache=lag_cache), trial_config)
+        )
         t = time.perf_counter()
-        trained = _train_both(demos, out, seed, multi, config)
+        trained, early = _train_both(demos, out, seed, multi, config, ahead)
         if len(trained) > 1 and _parallel_training(config):
-            walls[
-                f"train both seed {seed} (in parallel)" if multi else "train both (in parallel)"
-            ] = time.perf_counter() - t
+            stage = f"train both seed {seed}" if multi else "train both"
+            with_trials = f", with {len(early)} trials on the freed core" if early else ""
+            walls[f"{stage} (in parallel{with_trials})"] = time.perf_counter() - t
         for method in ("vfil", "cfil"):
             key = f"{method} seed {seed}" if multi else method
             run_dir = out / "runs" / method / f"seed_{seed}" if multi else out / "runs" / method
@@ -222,7 +278,7 @@ def reproduce(config: ReproduceConfig) -> Path:
                     demos,
                     stages.selection,
                     trial_config=trial_config,
-                    lag_cache=out / "eval" / "tracking_lag.json",
+                    lag_cache=lag_cache,
                     workers=config.workers,
                     show_progress=config.show_progress,
                 )
@@ -233,21 +289,21 @@ def reproduce(config: ReproduceConfig) -> Path:
             vfil_checkpoint=chosen["vfil"],
             cfil_checkpoint=chosen["cfil"],
             dataset=demos,
-            lag_cache=out / "eval" / "tracking_lag.json",
+            lag_cache=lag_cache,
         )
-        plan = evaluation_plan
-        if multi and seed != seeds[0]:  # playback does not depend on the training seed
-            plan = replace(plan, methods=tuple(m for m in plan.methods if m != "playback"))
         results, _ = run_evaluation(
-            out / "eval" / f"seed_{seed}" if multi else out / "eval",
+            evaluation,
             plan,
             sources,
             trial_config,
             workers=config.workers,
             show_progress=config.show_progress,
+            ahead=early,
         )
         by_seed[seed] = results
-        walls[f"evaluate seed {seed}" if multi else "evaluate"] = time.perf_counter() - t
+        stage = f"evaluate seed {seed}" if multi else "evaluate"
+        rest = f" (the other {len(results) - len(early)} trials)" if early else ""
+        walls[stage + rest] = time.perf_counter() - t
     if multi:
         write_pooled(out / "eval", by_seed, config)
     t = time.perf_counter()

@@ -18,7 +18,8 @@ from vfil.eval.executor import TrialExecutor, make_executor
 from vfil.eval.latency import follower_tracking_lag
 from vfil.eval.playback import playback_demonstration
 from vfil.eval.trial import METHODS, TrialConfig, TrialResult, TrialSpec, run_trial
-from vfil.model import Checkpoint, StepPolicy, load_checkpoint
+from vfil.model import Checkpoint, StepPolicy
+from vfil.model.ensemble import EnsemblePolicy, load_policy
 from vfil.runtime.interpolation import RuntimeConfig
 from vfil.runtime.latency import LagCache
 from vfil.runtime.leaders import LeaderSource, ModelLeader, PlaybackLeader
@@ -151,15 +152,15 @@ def _measure_lead(
     return float(record["lag_s"])
 
 
-_POLICIES: dict[str, tuple[StepPolicy, Checkpoint]] = {}
+_POLICIES: dict[str, tuple[StepPolicy | EnsemblePolicy, Checkpoint]] = {}
 
 
-def _policy(path: Path) -> tuple[StepPolicy, Checkpoint]:
-    """The step policy of the checkpoint at ``path`` and the checkpoint (cached per process)."""
+def _policy(path: Path) -> tuple[StepPolicy | EnsemblePolicy, Checkpoint]:
+    """The step policy of the checkpoint (or ensemble) at ``path`` and the checkpoint whose
+    method and normalization it runs with (cached per process)."""
     key = str(path)
     if key not in _POLICIES:
-        checkpoint = load_checkpoint(path)
-        _POLICIES[key] = (StepPolicy(checkpoint.model, checkpoint.scaler), checkpoint)
+        _POLICIES[key] = load_policy(path)
     return _POLICIES[key]
 
 
@@ -222,9 +223,11 @@ def make_leader(
     )
 
 
-def _run_one(
+def run_one_trial(
     spec: TrialSpec, sources: Sources, config: TrialConfig, traces: Path | None
 ) -> dict[str, object]:
+    """One trial, as a pool job: its record (``TrialResult.to_dict``), its trace saved into
+    ``traces`` as ``<spec.name>.npz``; one torch thread, as every trial runs."""
     try:
         import torch
 
@@ -262,7 +265,7 @@ def evaluate(
     if todo:
         executor = executor or make_executor(workers, None, len(todo))
         jobs = [(specs[i], sources, config, traces) for i in todo]
-        for count, (j, record) in enumerate(executor.map_unordered(_run_one, jobs), start=1):
+        for count, (j, record) in enumerate(executor.map_unordered(run_one_trial, jobs), start=1):
             result = results[todo[j]] = TrialResult(**record)
             if progress:
                 progress(count, len(todo), result)

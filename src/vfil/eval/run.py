@@ -7,6 +7,8 @@ import json
 import platform
 import sys
 import time
+from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import Future
 from dataclasses import asdict
 from pathlib import Path
 
@@ -15,9 +17,10 @@ import numpy as np
 import vfil
 from vfil.atomic import write_json_atomically, write_text_atomically
 from vfil.eval.executor import make_executor
-from vfil.eval.protocol import EvaluationPlan, Sources, check_cells, evaluate
+from vfil.eval.protocol import EvaluationPlan, Sources, check_cells, evaluate, run_one_trial
 from vfil.eval.report import frequency_plot, frequency_summary, reasons_table, success_table
 from vfil.eval.trial import TrialConfig, TrialResult, TrialSpec
+from vfil.model.ensemble import ENSEMBLE_FILE
 from vfil.tasks.wiping import TrialTrace
 
 
@@ -30,6 +33,7 @@ def run_evaluation(
     show_progress: bool = True,
     ray_address: str | None = None,
     resume: bool = False,
+    ahead: Mapping[str, TrialResult] | None = None,
 ) -> tuple[list[TrialResult], float]:
     """Runs the plan and writes results.json, settings.json, table.md, frequencies_*.png; on
     the Ray cluster at ``ray_address`` when one is given, else in local processes.
@@ -37,18 +41,28 @@ def run_evaluation(
     Every source and cell is checked before anything in ``out`` changes. results.json is
     rewritten (atomically) as each trial finishes, so a crash or a kill keeps every finished
     trial; ``resume`` keeps the trials an earlier run of the same plan recorded (with their
-    traces) and runs only the others.
+    traces) and runs only the others. ``ahead``: trials of this plan the caller already ran
+    into ``out/traces`` (:func:`run_trials_while`), kept the same way.
     """
     config = config or TrialConfig()
     sources.check(plan.methods)
     if sources.dataset is not None and not (sources.dataset / "dataset.json").is_file():
         raise FileNotFoundError(f"{sources.dataset}: no dataset here (expected dataset.json)")
     check_cells(plan.specs(), sources)
+    planned = {spec.name for spec in plan.specs()}
+    strays = sorted(set(ahead or {}) - planned)
+    missing = sorted(n for n in ahead or {} if not (out / "traces" / f"{n}.npz").is_file())
+    if strays or missing:
+        raise ValueError(
+            f"trials run ahead that this plan cannot keep: {', '.join(strays + missing)} "
+            "(not in the plan, or no trace in " + str(out / "traces") + ")"
+        )
     if resume:
         done = _finished_trials(out, plan, _setup(sources, config))
     else:
         done = {}
         _refuse_over_kept_work(out)
+    done.update(ahead or {})
     sources = sources.with_measured_leads(plan.specs(), config)  # recorded in settings.json
     out.mkdir(parents=True, exist_ok=True)
     if not resume:  # a fresh run supersedes an earlier one: its records go before its traces
@@ -67,7 +81,9 @@ def run_evaluation(
     if show_progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=len(plan.specs()), desc="trials", unit="trial", file=sys.stderr)
+        bar = tqdm(
+            total=len(plan.specs()), initial=len(done), desc="trials", unit="trial", file=sys.stderr
+        )
 
     def tick(count: int, total: int, result: TrialResult) -> None:
         finished[_name(result)] = result
@@ -116,6 +132,49 @@ def run_evaluation(
     return results, elapsed
 
 
+def run_trials_while(
+    keep_going: Callable[[], bool],
+    submit: Callable[..., Future],
+    out: Path,
+    specs: Sequence[TrialSpec],
+    sources: Sources,
+    config: TrialConfig,
+    show_progress: bool = False,
+) -> dict[str, TrialResult]:
+    """Runs ``specs`` in order, one at a time through ``submit`` (a process pool's), into
+    ``out/traces`` for as long as ``keep_going()``; returns those that finished, by name, for
+    :func:`run_evaluation`'s ``ahead``.
+
+    ``vfil reproduce`` runs the trials of the model that finished training first on the core
+    the other's training leaves idle. Every trial is a pure function of its spec, sources and
+    config (the measured leads come from the same cache), so the records are those
+    :func:`run_evaluation` would have made.
+    """
+    traces = out / "traces"
+    traces.mkdir(parents=True, exist_ok=True)
+    finished: dict[str, TrialResult] = {}
+    if not specs or not keep_going():
+        return finished
+    sources = submit(Sources.with_measured_leads, sources, list(specs), config).result()
+    bar = None
+    if show_progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(specs), desc="trials ahead", unit="trial", file=sys.stderr)
+    try:
+        for spec in specs:
+            if not keep_going():
+                break
+            record = submit(run_one_trial, spec, sources, config, traces).result()
+            finished[spec.name] = TrialResult(**record)
+            if bar is not None:
+                bar.update(1)
+    finally:
+        if bar is not None:
+            bar.close()
+    return finished
+
+
 def _name(result: TrialResult) -> str:
     """The trial's :attr:`TrialSpec.name` from its record."""
     return TrialSpec(
@@ -157,6 +216,8 @@ def _setup(sources: Sources, config: TrialConfig) -> dict[str, object]:
             continue
         if isinstance(value, Path):
             manifest = value / "checkpoint.json"
+            if not manifest.is_file():  # an ensemble: its file names each member's digest
+                manifest = value / ENSEMBLE_FILE
             if manifest.is_file():
                 digest = hashlib.sha256(manifest.read_bytes()).hexdigest()
                 out[f"{key}_sha256"] = digest
