@@ -7,7 +7,7 @@ trained with different scalers or sizes. Members must agree on what the runtime 
 them: the method, the time-wise normalization and the training labels.
 
 On disk an ensemble is a directory holding ``ensemble.json``: the member checkpoint
-directories (relative to it where they lie below its parent) and the SHA-256 of each member's
+directories (as paths relative to the ensemble directory) and the SHA-256 of each member's
 ``checkpoint.json``. A member retrained or replaced afterwards is refused when the ensemble
 loads, not silently mixed in.
 """
@@ -71,10 +71,8 @@ class EnsemblePolicy:
             member.prepare()
 
     def step(self, x: np.ndarray, *, prepare_next: bool = False) -> np.ndarray:
-        """The mean raw output (output_size,) float64 of the members for raw input x.
-
-        The returned array is this policy's buffer, overwritten by the next step.
-        """
+        """The mean raw output (output_size,) float64 of the members for raw input x: a new
+        array, as :meth:`StepPolicy.step` returns (the leader keeps the last one)."""
         states = [m.get_state() for m in self.members]
         done = 0
         try:
@@ -92,7 +90,7 @@ class EnsemblePolicy:
         np.divide(self._y, self._count, out=self._y)
         if prepare_next:
             self.prepare()
-        return self._y
+        return self._y.copy()
 
 
 def is_ensemble(path: str | Path) -> bool:
@@ -133,7 +131,7 @@ def write_ensemble(out: str | Path, members: Sequence[str | Path]) -> Path:
     """Writes ``out/ensemble.json`` naming the member checkpoint directories; returns it.
 
     Every member is loaded and checked first (nothing is written if one fails). Members are
-    recorded relative to ``out`` where possible, so the tree can be moved as a whole.
+    recorded relative to ``out``, so the tree can be moved as a whole.
     """
     out = Path(out)
     paths = [Path(m).resolve() for m in members]
