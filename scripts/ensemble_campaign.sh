@@ -8,7 +8,10 @@
 # 15 and 10 cm, 3 trials per cell, trial seed 1000), beside the same probe of the single run of
 # training seed I, and run by the paper's protocol on the campaign's trial seeds and leads.
 # usage: CAMPAIGN=runs/beat3/out OUT=runs/ensemble scripts/ensemble_campaign.sh [METHOD...]
-#   ENSEMBLES (default 3) and K (default 3). Writes OUT/runs/M_sS, OUT/ens/M_eI,
+#   ENSEMBLES (default 3) and K (default 3). Another recipe than the campaign's: SUFFIX names
+#   its runs (M_sS$SUFFIX), TRAIN_ARGS are its `vfil train` options, and PRETRAINED is a
+#   directory that already holds some of them (e.g. SUFFIX=_passes4 TRAIN_ARGS="--feedback-passes
+#   4" PRETRAINED=runs/recipes/runs). Writes OUT/runs/M_sS, OUT/ens/M_eI,
 #   OUT/probe/M/seed_I, OUT/eval/M/seed_I. Then, paired with the single runs of seeds 0..:
 #   python scripts/paired_table.py CAMPAIGN/eval OUT/eval/M OUT/eval/M/table.md
 #   python scripts/paired_table.py OUT/probe_single/M OUT/probe/M
@@ -17,18 +20,24 @@ campaign=${CAMPAIGN:-runs/beat3/out}
 out=${OUT:-runs/ensemble}
 ensembles=${ENSEMBLES:-3}
 k=${K:-3}
+suffix=${SUFFIX:-}
+pretrained=${PRETRAINED:-}
+read -r -a train_args <<< "${TRAIN_ARGS:-}"
 vfil=.venv/bin/vfil
 data="$campaign/demos"
 read -r -a methods <<< "${*:-vfil cfil}"
 mkdir -p "$out/runs" "$out/ens" "$out/logs"
 member() {  # METHOD SEED: the run directory of that training seed
-    if [ -d "$campaign/runs/$1/seed_$2" ]; then echo "$campaign/runs/$1/seed_$2"
-    else echo "$out/runs/$1_s$2"; fi
+    if [ -z "$suffix" ] && [ -d "$campaign/runs/$1/seed_$2" ]; then
+        echo "$campaign/runs/$1/seed_$2"
+    elif [ -n "$pretrained" ] && [ -d "$pretrained/$1_s$2$suffix" ]; then
+        echo "$pretrained/$1_s$2$suffix"
+    else echo "$out/runs/$1_s$2$suffix"; fi
 }
 train() {  # METHOD SEED
     local run; run=$(member "$1" "$2")
     [ -f "$run/best/checkpoint.json" ] || $vfil train --data "$data" --method "$1" --seed "$2" \
-        --quiet --out "$run" > "$out/logs/train_$1_s$2.log" 2>&1
+        "${train_args[@]}" --quiet --out "$run" > "$out/logs/train_$1_s$2$suffix.log" 2>&1
 }
 evaluate() {  # METHOD SOURCE DEST LABELS SEED LAG
     [ -f "$3/table.md" ] || $vfil evaluate "--$1" "$2" --methods "$1" --data "$data" \

@@ -55,6 +55,7 @@ CASES = [
     ("evaluate", "lead", str, RUNTIME.lead),
     ("evaluate", "velocity_reference", str, RUNTIME.velocity_reference),
     ("evaluate", "label_input", str, RUNTIME.label_input),
+    ("evaluate", "adapt_lead", float, RUNTIME.adapt_lead),
     ("sweep", "seed", int, EVALUATION.seed),
     ("select", "trials", int, SELECTION.trials),
     ("select", "probe_seed", int, SELECTION.probe_seed),

@@ -718,6 +718,17 @@ def _add_runtime_options(parser: argparse.ArgumentParser) -> None:
         "clamped (f clipped to the labels the checkpoint was trained on; the clock still runs "
         f"at f) (default {DEFAULT_LABEL_INPUT})",
     )
+    parser.add_argument(
+        "--adapt-lead",
+        type=float,
+        default=0.0,
+        metavar="PERIODS",
+        help="0 (default): the lead stays --lead. PERIODS > 0: start from --lead, then adjust it "
+        "each model step by how far the follower trails the model's own prediction of it along "
+        "its velocity, integrated over about PERIODS motion periods of normalized time (each "
+        "trial's final and mean lead are in results.json). Tried and not adopted: "
+        "docs/runtime.md",
+    )
 
 
 def _runtime_from_args(args: argparse.Namespace):  # -> RuntimeConfig
@@ -729,6 +740,7 @@ def _runtime_from_args(args: argparse.Namespace):  # -> RuntimeConfig
         lead=parse_lead(args.lead),
         velocity_reference=args.velocity_reference,
         label_input=args.label_input,
+        adapt_lead=args.adapt_lead,
     )
 
 

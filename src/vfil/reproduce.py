@@ -473,8 +473,10 @@ def _runtime_line(settings: Path) -> str:
     leads = sources.get("leads_s") or []
     measured = ", ".join(f"{h * 100:g} cm {f:g} Hz: {lead * 1e3:+.1f} ms" for h, f, lead in leads)
     label = runtime.get("label_input", "commanded")
+    periods = runtime.get("adapt_lead")
+    adapted = f" adapted in each trial over {periods:g} periods" if periods else ""
     return (
-        f"interpolation `{runtime.get('interpolation')}`, lead `{runtime.get('lead')}`, "
+        f"interpolation `{runtime.get('interpolation')}`, lead `{runtime.get('lead')}`{adapted}, "
         f"label input `{label}`" + (f" (measured tracking lags: {measured})" if measured else "")
     )
 

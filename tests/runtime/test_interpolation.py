@@ -7,7 +7,7 @@ import pytest
 
 from vfil.control.joint import JointState
 from vfil.runtime.interpolation import RuntimeConfig, parse_lead
-from vfil.runtime.leaders import ModelLeader
+from vfil.runtime.leaders import ModelLeader, follower_lag_s
 from vfil.runtime.scheduler import ModelStepScheduler
 
 from .test_leaders import Recording, follower
@@ -259,3 +259,71 @@ def test_label_input_settings_are_checked_and_recorded():
         ModelLeader(Recording(), "vfil", 0.6, label_range_hz=(0.0, 0.4))
     assert RuntimeConfig().to_dict()["label_input"] == "commanded"
     assert RuntimeConfig(label_input="clamped").to_dict()["label_input"] == "clamped"
+
+
+class Expecting:
+    """A policy that expects the follower ``ahead_s`` further along its velocity at the next
+    model step than it is now (θ + ahead·ω, ω in real time); the leader it predicts is still."""
+
+    def __init__(self, ahead_s: float, f_hz: float, f0: float = 0.6) -> None:
+        self.ahead_s, self.from_model = ahead_s, f_hz / f0
+
+    def reset(self) -> None:
+        pass
+
+    def step(self, x: np.ndarray) -> np.ndarray:
+        y = np.zeros(42)
+        y[0:7] = x[0:7] + self.ahead_s * x[7:14] * self.from_model
+        y[7:14], y[21:28] = x[7:14], x[0:7]
+        return y
+
+
+def test_follower_lag_is_the_least_squares_shift_along_the_velocity():
+    rng = np.random.default_rng(3)
+    omega = rng.normal(size=7)
+    assert follower_lag_s(-0.012 * omega, omega) == pytest.approx(0.012)
+    assert follower_lag_s(0.004 * omega, omega) == pytest.approx(-0.004)
+    assert follower_lag_s(np.ones(7), np.full(7, 1e-3)) is None  # still: no estimate
+    assert follower_lag_s(np.ones(7), np.full(7, np.nan)) is None
+
+
+@pytest.mark.parametrize("periods", [1.0, 4.0])
+@pytest.mark.parametrize("mode", ["hold", "ramp", "predictive"])
+@pytest.mark.parametrize("trail_s", [0.005, -0.004])
+def test_adapted_lead_integrates_how_far_the_follower_trails_the_prediction(mode, trail_s, periods):
+    f_hz = 1.0
+    period = 0.6 / (25.0 * f_hz)  # model period T_m (s)
+    # The follower really moves T_m·ω per model step; the model expects T_m + trail_s.
+    leader = ModelLeader(
+        Expecting(period + trail_s, f_hz),
+        "vfil",
+        f_hz,
+        interpolation=mode,
+        lead_s=0.002,
+        adapt_lead=periods,
+    )
+    run(leader, 600)
+    d = leader.diagnostics()
+    updates = d["lead_updates"]
+    assert updates == len(leader.model_step_control_steps) - 1
+    # Each update adds f0/(F·periods) of the trailing distance (to first order in T_m here).
+    expected = 0.002 + updates * 0.6 / (25.0 * periods) * trail_s
+    assert d["lead_s"] == 0.002
+    assert d["lead_final_s"] == pytest.approx(expected, rel=0.05)
+    assert leader.lead_s == d["lead_final_s"]
+    leader.start(follower(0))  # a new trial starts from the configured lead again
+    assert leader.lead_s == 0.002
+
+
+def test_lead_is_left_alone_without_adapt_lead():
+    leader = ModelLeader(Expecting(0.05, 1.0), "vfil", 1.0, lead_s=0.002)
+    run(leader, 600)
+    assert leader.lead_s == 0.002
+    assert "lead_final_s" not in leader.diagnostics()
+    assert RuntimeConfig().to_dict()["adapt_lead"] == 0.0
+    assert RuntimeConfig(adapt_lead=2.0).to_dict()["adapt_lead"] == 2.0
+    for bad in ("yes", True, -1.0, float("inf")):
+        with pytest.raises(ValueError, match="adapt_lead"):
+            RuntimeConfig(adapt_lead=bad)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="adapt_lead"):
+        ModelLeader(Expecting(0.05, 1.0), "vfil", 1.0, adapt_lead=float("nan"))

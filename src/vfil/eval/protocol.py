@@ -217,6 +217,7 @@ def make_leader(
         model_process=sources.model_process,
         interpolation=sources.runtime.interpolation,
         lead_s=lead,
+        adapt_lead=sources.runtime.adapt_lead,
         velocity_reference=sources.runtime.velocity_reference,
         average_observations=norm.average_observations,
         label_range_hz=label_range,

@@ -28,7 +28,10 @@ interpolated like θ.
 
 A lead (s) extrapolates the command along its velocity reference, θ + lead · ω: it compensates
 the follower's own tracking lag behind its reference, measured per label by replaying a known
-leader (:mod:`vfil.runtime.latency`), never tuned on closed-loop success.
+leader (:mod:`vfil.runtime.latency`), never tuned on closed-loop success. With ``adapt_lead``
+= P > 0 the lead then follows the trial itself: each model step it moves by a fraction of how far
+the follower trails the model's own prediction of it along its velocity (an integrator over about
+P motion periods of normalized time; :func:`vfil.runtime.leaders.follower_lag_s`).
 
 Label input (``label_input``). ``commanded`` (the paper): the model's label input is the
 commanded frequency f. ``clamped``: it is f clipped to the range of labels the model was trained
@@ -62,13 +65,16 @@ class RuntimeConfig:
     ``lead`` is ``"measured"`` (the follower's tracking lag at the trial's label, measured by
     replaying a known leader on the trial's rig, cached; negative if the follower runs ahead)
     or a fixed lead in s (0 = none, negative delays the command). ``label_input`` is
-    ``"commanded"`` or ``"clamped"`` (to the checkpoint's training labels).
+    ``"commanded"`` or ``"clamped"`` (to the checkpoint's training labels). ``adapt_lead``
+    (motion periods; 0 = off) starts from that lead and adjusts it during each trial by the
+    follower's lag behind the model's prediction of it.
     """
 
     interpolation: str = DEFAULT_INTERPOLATION
     lead: float | str = MEASURED
     velocity_reference: str = DEFAULT_VELOCITY_REFERENCE
     label_input: str = DEFAULT_LABEL_INPUT
+    adapt_lead: float = 0.0
 
     def __post_init__(self) -> None:
         if self.interpolation not in INTERPOLATIONS:
@@ -85,6 +91,15 @@ class RuntimeConfig:
             raise ValueError(
                 f"RuntimeConfig.label_input={self.label_input!r}: expected one of "
                 f"{', '.join(LABEL_INPUTS)}"
+            )
+        if (
+            isinstance(self.adapt_lead, bool)
+            or not isinstance(self.adapt_lead, (int, float))
+            or not (self.adapt_lead >= 0 and math.isfinite(self.adapt_lead))
+        ):
+            raise ValueError(
+                f"RuntimeConfig.adapt_lead={self.adapt_lead!r}: expected 0 (off) or a number of "
+                "motion periods > 0"
             )
         if isinstance(self.lead, str):
             if self.lead != MEASURED:
@@ -110,6 +125,7 @@ class RuntimeConfig:
             "lead": self.lead,
             "velocity_reference": self.velocity_reference,
             "label_input": self.label_input,
+            "adapt_lead": self.adapt_lead,
         }
 
 

@@ -75,6 +75,23 @@ class LeaderSource(Protocol):
         """Releases threads or other resources."""
 
 
+LEAD_LIMIT_S = 0.1
+"""Bound of an adapted lead (s), either way: a safety rail, never reached by the measured lags."""
+MOVING_OMEGA_SQ = 1e-2
+"""Σω² (rad²/s²) below which the follower counts as still and its lag is not estimated."""
+
+
+def follower_lag_s(theta_error: np.ndarray, omega: np.ndarray) -> float | None:
+    """How far (s) the follower trails a prediction of it along its velocity: the δ that best
+    explains θ_measured − θ_predicted ≈ −δ·ω in least squares over the joints (rad, rad/s);
+    positive when it is behind, None while it is still. A static offset, such as a press
+    against the board, averages out as ω changes sign over the strokes."""
+    weight = float(np.dot(omega, omega))
+    if not weight >= MOVING_OMEGA_SQ:  # also refuses NaN
+        return None
+    return -float(np.dot(theta_error, omega)) / weight
+
+
 def _hold(follower: JointState) -> JointState:
     """Hold the present angles, at rest, with no force: the command before the model's first."""
     theta = np.array(follower.theta, dtype=float).reshape(-1)
@@ -110,6 +127,11 @@ class ModelLeader:
     """Step the model in its own forked process (:mod:`vfil.runtime.model_process`), on another
     core and outside the interpreter lock: the same outputs as inline, off the loop's path
     where the interpolation leaves it a model period (``hold``, ``predictive``)."""
+    adapt_lead: float = 0.0
+    """0: the lead stays ``lead_s``. P > 0: starting from ``lead_s``, adjust it each model step
+    by how far the follower trails the model's own prediction of it along its velocity
+    (:func:`follower_lag_s`), integrating the difference over about P motion periods of
+    normalized time."""
     model_step_control_steps: list[int] = field(default_factory=list, init=False)
     late_model_steps: int = field(default=0, init=False)
     deferred_model_steps: int = field(default=0, init=False)
@@ -183,6 +205,18 @@ class ModelLeader:
         self._errors = 0
         self._observed = np.zeros(2 * N_JOINTS)  # Σ follower [ω | τ] since the last model step
         self._observed_count = 0
+        self._initial_lead_s = self.lead_s
+        if not (self.adapt_lead >= 0 and math.isfinite(self.adapt_lead)):
+            raise ValueError(f"adapt_lead={self.adapt_lead!r}: expected 0 (off) or periods > 0")
+        # One motion period of normalized time is model_rate / f0 model steps (42 for the
+        # paper's 25 Hz and 0.6 Hz): the lead's integrator closes over adapt_lead of them.
+        self._lead_gain = (
+            self.base_frequency_hz / (self.model_rate_hz * self.adapt_lead)
+            if self.adapt_lead
+            else 0.0
+        )
+        self._lead_sum = 0.0
+        self._lead_updates = 0
 
     @property
     def model_period_s(self) -> float:
@@ -220,6 +254,9 @@ class ModelLeader:
         self._errors = 0
         self._observed[:] = 0.0
         self._observed_count = 0
+        self.lead_s = self._initial_lead_s
+        self._lead_sum = 0.0
+        self._lead_updates = 0
         if self.threaded and self._executor is None:
             self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="vfil-model")
 
@@ -302,6 +339,16 @@ class ModelLeader:
         d = x[INPUT_FOLLOWER] - y[OUTPUT_FOLLOWER]
         self._error_sq += np.square(d).reshape(3, N_JOINTS).sum(axis=1)
         self._errors += 1
+        if self.adapt_lead:
+            lag = follower_lag_s(d[THETA], x[OMEGA] * self.velocity_from_model)
+            if lag is not None:
+                # Integral action, each estimate bounded by one model period: the lead grows
+                # while the follower trails the prediction and stops where it keeps up.
+                period = self.model_period_s
+                step = self._lead_gain * min(max(lag, -period), period)
+                self.lead_s = min(max(self.lead_s + step, -LEAD_LIMIT_S), LEAD_LIMIT_S)
+                self._lead_sum += self.lead_s
+                self._lead_updates += 1
 
     def follower_prediction_rms(self) -> dict[str, float | int]:
         """RMS error of the model's follower prediction at the next model step, per group.
@@ -321,10 +368,20 @@ class ModelLeader:
         }
 
     def diagnostics(self) -> dict[str, object]:
-        """What the runtime did in this trial: delivery settings and the model's follower error."""
+        """What the runtime did in this trial: delivery settings and the model's follower error
+        (with ``adapt_lead``, the lead it started from, ended at and averaged over the trial)."""
+        adapted = {}
+        if self.adapt_lead:
+            n = self._lead_updates
+            adapted = {
+                "lead_final_s": self.lead_s,
+                "lead_mean_s": self._lead_sum / n if n else math.nan,
+                "lead_updates": n,
+            }
         return {
             "interpolation": self.interpolation,
-            "lead_s": self.lead_s,
+            "lead_s": self._initial_lead_s,
+            **adapted,
             "model_period_s": self.model_period_s,
             "late_model_steps": self.late_model_steps,
             "label_input_hz": self.label_input_hz,
