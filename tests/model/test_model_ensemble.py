@@ -132,6 +132,18 @@ def test_members_that_disagree_on_what_the_runtime_needs_are_refused(tmp_path, c
     assert not (tmp_path / "ens").exists()
 
 
+def test_a_member_that_does_not_record_its_training_labels_is_not_compared_on_them(tmp_path):
+    # Checkpoints written before the record have no train_labels_hz; the others must agree.
+    old = _save(tmp_path / "old", 0, extra={"train_labels_hz": None})
+    members = [old, _save(tmp_path / "a", 1), _save(tmp_path / "b", 2)]
+    write_ensemble(tmp_path / "ens", members)
+    assert len(load_policy(tmp_path / "ens")[0].members) == 3
+    other = _save(tmp_path / "c", 3, extra={"train_labels_hz": [0.6]})
+    with pytest.raises(CheckpointError, match="training labels"):
+        write_ensemble(tmp_path / "ens2", [old, members[1], other])
+    assert not (tmp_path / "ens2").exists()
+
+
 def test_members_of_other_sizes_may_join(tmp_path):
     members = [_save(tmp_path / "a", 0), _save(tmp_path / "b", 1, preset="quick")]
     write_ensemble(tmp_path / "ens", members)

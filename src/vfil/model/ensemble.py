@@ -114,10 +114,12 @@ def _agreement(checkpoint: Checkpoint) -> dict[str, object]:
 def _check_members(paths: Sequence[Path], source: str) -> list[Checkpoint]:
     """Loads every member and refuses members that disagree on what the runtime needs."""
     checkpoints = [load_checkpoint(p) for p in paths]
-    first = _agreement(checkpoints[0])
-    for path, checkpoint in zip(paths[1:], checkpoints[1:], strict=True):
-        found = _agreement(checkpoint)
-        differ = sorted(k for k in first if found[k] != first[k])
+    agreements = [_agreement(c) for c in checkpoints]
+    # A checkpoint written before it recorded its training labels (None) is not compared on
+    # them: what it was trained on is in its run.json, which a checkpoint alone cannot reach.
+    first = {k: next((a[k] for a in agreements if a[k] is not None), None) for k in agreements[0]}
+    for path, found in zip(paths[1:], agreements[1:], strict=True):
+        differ = sorted(k for k in first if found[k] is not None and found[k] != first[k])
         if differ:
             raise CheckpointError(
                 f"{source}: member {path} differs from {paths[0]} in {', '.join(differ)}; "
