@@ -6,6 +6,9 @@
 # EPOCHS to fit a session (the cosine schedule spans them), then the paper's protocol on
 # the campaign's trial seeds (seed 0), paired with the quick models' evaluation there.
 # Usage: scripts/paper_model.sh train|eval|pair   (run from the repository root)
+#   METHODS (default "vfil cfil") picks the methods, TRAIN_ARGS adds `vfil train` options, e.g.
+#   OUT=runs/paper_fb2 METHODS=vfil TRAIN_ARGS="--feedback-passes 2" nice -n 19 \
+#       scripts/paper_model.sh train   (VFIL with its quick recipe's two self-feedback passes)
 set -euo pipefail
 DATA=${DATA:-runs/beat3/out/demos}
 OUT=${OUT:-runs/paper}
@@ -16,10 +19,12 @@ train)
     mkdir -p "$OUT"
     # one core each, side by side; the same recipe for both methods; a run that has a last/
     # epoch is resumed from it (a session's end stops it: run this again)
-    for m in vfil cfil; do
+    read -r -a extra <<< "${TRAIN_ARGS:-}"
+    for m in ${METHODS:-vfil cfil}; do
         resume=$([ -f "$OUT/$m/last/checkpoint.json" ] && echo --resume || true)
         /usr/bin/time -v $VFIL train --data "$DATA" --method $m --preset paper --epochs "$EPOCHS" \
-            --threads 1 --seed 0 --out "$OUT/$m" --quiet $resume >>"$OUT/train_$m.log" 2>&1 &
+            --threads 1 --seed 0 "${extra[@]}" --out "$OUT/$m" --quiet $resume \
+            >>"$OUT/train_$m.log" 2>&1 &
     done
     wait
     ;;
