@@ -17,8 +17,9 @@ vfil=.venv/bin/vfil
 if [ "$plan" = probe ]; then args=(--labels 0.4,0.6,0.8 --trials 3 --seed 1000)
 else args=(--labels 0.2,0.6,1.0,1.4 --trials 5 --seed 0); fi
 mkdir -p "$out"
-[ -f "$out/tracking_lag.json" ] || { [ -f "$run/eval/tracking_lag.json" ] &&
-    cp "$run/eval/tracking_lag.json" "$out/tracking_lag.json"; } || true
+if [ ! -f "$out/tracking_lag.json" ] && [ -f "$run/eval/tracking_lag.json" ]; then
+    cp "$run/eval/tracking_lag.json" "$out/tracking_lag.json"  # the run's measured leads
+fi
 for method in "$@"; do
     ckpt="$run/runs/$method"; [ -d "$ckpt/seed_0" ] && ckpt="$ckpt/seed_0"
     for variant in measured "adapted_$periods"; do

@@ -183,8 +183,8 @@ def _member_paths(path: Path) -> list[Path]:
 
 
 def load_ensemble(path: str | Path) -> tuple[EnsemblePolicy, Checkpoint]:
-    """The ensemble at ``path`` as one policy, and its first member's checkpoint (the method,
-    normalization and training labels every member shares)."""
+    """The ensemble at ``path`` as one policy, and its first member's checkpoint (the method
+    and normalization every member shares, and training labels no member contradicts)."""
     path = Path(path)
     checkpoints = _check_members(_member_paths(path), str(path))
     policy = EnsemblePolicy([StepPolicy(c.model, c.scaler) for c in checkpoints])

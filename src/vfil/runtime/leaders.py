@@ -151,6 +151,8 @@ class ModelLeader:
             )
         if not math.isfinite(self.lead_s):
             raise ValueError(f"lead_s={self.lead_s!r}: the lead must be a finite time (s)")
+        if not (self.adapt_lead >= 0 and math.isfinite(self.adapt_lead)):
+            raise ValueError(f"adapt_lead={self.adapt_lead!r}: expected 0 (off) or periods > 0")
         if not (self.f_label_hz > 0 and math.isfinite(self.f_label_hz)):
             raise ValueError(f"f_label_hz={self.f_label_hz!r}: the commanded frequency must be > 0")
         self.label_input_hz = self.f_label_hz
@@ -206,8 +208,6 @@ class ModelLeader:
         self._observed = np.zeros(2 * N_JOINTS)  # Σ follower [ω | τ] since the last model step
         self._observed_count = 0
         self._initial_lead_s = self.lead_s
-        if not (self.adapt_lead >= 0 and math.isfinite(self.adapt_lead)):
-            raise ValueError(f"adapt_lead={self.adapt_lead!r}: expected 0 (off) or periods > 0")
         # One motion period of normalized time is model_rate / f0 model steps (42 for the
         # paper's 25 Hz and 0.6 Hz): the lead's integrator closes over adapt_lead of them.
         self._lead_gain = (
