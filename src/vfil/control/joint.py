@@ -115,32 +115,52 @@ class JointController:
         g = np.asarray(gains.dob_cutoff_rad_s)
         gr = np.asarray(gains.rfob_cutoff_rad_s)
         gv = np.asarray(gains.velocity_cutoff_rad_s)
-        self._J = np.asarray(gains.nominal_inertia, dtype=float)
-        self._a_v = np.exp(-gv * control_period_s)
-        self._b_v = (1.0 - self._a_v) / control_period_s
+        n = gains.n_joints
+        # The per-joint constants, one row each, in one block: a compiled kernel reads them all
+        # through one argument (vfil.control.kernels); the names below are views of its rows.
+        c = self._constants = np.zeros((kernels.N_CONSTANTS, n))
+        c[kernels.INERTIA] = np.asarray(gains.nominal_inertia, dtype=float)
+        self._J = c[kernels.INERTIA]
+        c[kernels.A_V] = np.exp(-gv * control_period_s)
+        self._a_v = c[kernels.A_V]
+        c[kernels.B_V] = (1.0 - self._a_v) / control_period_s
+        self._b_v = c[kernels.B_V]
         # The DOB (row 0) and the RFOB (row 1) are one stacked pair of first-order filters.
-        self._obs_gain = np.stack([g * self._J, gr * self._J])[:, None, :]
-        self._obs_blend = 1.0 - np.exp(-np.stack([g, gr]) * control_period_s)[:, None, :]
-        self._half_kp = 0.5 * np.asarray(gains.kp)
-        self._half_kd = 0.5 * np.asarray(gains.kd)
-        self._half_kf_over_J = 0.5 * np.asarray(gains.kf) / self._J
-        self._limit = np.asarray(gains.torque_limit_nm, dtype=float)
-        self._viscous = np.asarray(gains.viscous_friction)
-        self._coulomb = np.asarray(gains.coulomb_friction_nm)
+        gain = kernels.OBS_GAIN
+        c[gain : gain + 2] = np.stack([g * self._J, gr * self._J])
+        self._obs_gain = c[gain : gain + 2][:, None, :]
+        blend = kernels.OBS_BLEND
+        c[blend : blend + 2] = 1.0 - np.exp(-np.stack([g, gr]) * control_period_s)
+        self._obs_blend = c[blend : blend + 2][:, None, :]
+        c[kernels.HALF_KP] = 0.5 * np.asarray(gains.kp)
+        self._half_kp = c[kernels.HALF_KP]
+        c[kernels.HALF_KD] = 0.5 * np.asarray(gains.kd)
+        self._half_kd = c[kernels.HALF_KD]
+        c[kernels.HALF_KF_OVER_J] = 0.5 * np.asarray(gains.kf) / self._J
+        self._half_kf_over_J = c[kernels.HALF_KF_OVER_J]
+        c[kernels.LIMIT] = np.asarray(gains.torque_limit_nm, dtype=float)
+        self._limit = c[kernels.LIMIT]
+        c[kernels.VISCOUS] = np.asarray(gains.viscous_friction)
+        self._viscous = c[kernels.VISCOUS]
+        c[kernels.COULOMB] = np.asarray(gains.coulomb_friction_nm)
+        self._coulomb = c[kernels.COULOMB]
         self._inv_vscale = 1.0 / gains.coulomb_velocity_scale_rad_s
-        self._neg_limit = -self._limit
-        self.theta = np.zeros(shape)
-        self.omega = np.zeros(shape)
-        self.tau_ref = np.zeros(shape)
-        self._filters = np.zeros((2, *shape))
-        self._estimates = np.zeros((2, *shape))
+        c[kernels.NEG_LIMIT] = -self._limit
+        self._neg_limit = c[kernels.NEG_LIMIT]
+        # The state and work buffers, likewise one (N_BUFFERS, rows, n) block of named views.
+        b = self._buffers = np.zeros((kernels.N_BUFFERS, *shape))
+        self.theta = b[kernels.THETA]
+        self.omega = b[kernels.OMEGA]
+        self.tau_ref = b[kernels.TAU_REF]
+        self._filters = b[kernels.FILTERS : kernels.FILTERS + 2]
+        self._estimates = b[kernels.ESTIMATES : kernels.ESTIMATES + 2]
         self.tau_dis = self._estimates[0]  # views: updated in place by observe()
         self.tau_res = self._estimates[1]
-        self._gain_omega = np.zeros((2, *shape))
+        self._gain_omega = b[kernels.GAIN_OMEGA : kernels.GAIN_OMEGA + 2]
         self._inputs = np.zeros((2, *shape))
-        self._tmp = np.zeros(shape)
-        self._model = np.zeros(shape)  # modelled gravity + friction (N·m)
-        self._acc = np.zeros(shape)  # θ̈_ref of the last four_channel_into (rad/s²)
+        self._tmp = b[kernels.TMP]
+        self._model = b[kernels.MODEL]  # modelled gravity + friction (N·m)
+        self._acc = b[kernels.ACC]  # θ̈_ref of the last four_channel_into (rad/s²)
         self._gravity_into: Callable[[np.ndarray, np.ndarray], object] | None = getattr(
             gravity, "into", None
         )
@@ -177,28 +197,15 @@ class JointController:
             self._initialise(theta)
         if jit.ENABLED:
             # The same arithmetic as below in two compiled passes around NumPy's tanh.
-            kernels.velocity_update(
-                theta, self.theta, self.omega, self._a_v, self._b_v, self._inv_vscale, self._tmp
-            )
+            buffers, constants = self._buffers, self._constants
+            kernels.velocity_update(theta, buffers, constants, self._inv_vscale)
             np.tanh(self._tmp, out=self._tmp)
             model = self._model
             if self._gravity_into is not None:
                 self._gravity_into(self.theta, model)
             else:
                 np.copyto(model, self._gravity(self.theta))
-            kernels.observers(
-                self.omega,
-                self.tau_ref,
-                model,
-                self._tmp,
-                self._obs_gain,
-                self._obs_blend,
-                self._viscous,
-                self._coulomb,
-                self._filters,
-                self._estimates,
-                self._gain_omega,
-            )
+            kernels.observers(buffers, constants)
             return self.state
         omega, tmp, model = self.omega, self._tmp, self._model
         # Pseudo-derivative: ω ← a·ω + (1−a)/T·Δθ.
@@ -239,23 +246,7 @@ class JointController:
         the 500 Hz path in one pass. References are (rows, n) arrays (rad, rad/s, N·m); returns
         whether τ_ref was written (θ̈_ref is in :attr:`acceleration_ref` either way)."""
         if jit.ENABLED:
-            return kernels.track(
-                theta_ref,
-                omega_ref,
-                tau_ref,
-                self.theta,
-                self.omega,
-                self.tau_res,
-                self.tau_dis,
-                self._half_kp,
-                self._half_kd,
-                self._half_kf_over_J,
-                self._J,
-                self._limit,
-                self._neg_limit,
-                self._acc,
-                self.tau_ref,
-            )
+            return kernels.track(theta_ref, omega_ref, tau_ref, self._buffers, self._constants)
         acc = self.four_channel_into(theta_ref, omega_ref, tau_ref)
         if not math.isfinite(np.add.reduce(acc, axis=None)):
             return False

@@ -9,6 +9,10 @@ multiply-add), so the results are bit-identical; ``tanh`` stays NumPy's (its SIM
 implementation need not round like libm's), called between two kernels. Saturation keeps
 ``np.clip``'s NaN propagation. Tested against the NumPy path, element for element.
 
+The controller keeps its per-joint constants in one (N_CONSTANTS, n) block and its state and
+work buffers in one (N_BUFFERS, rows, n) block (the row names below); each kernel takes the
+blocks whole, because each array argument costs ≈ 0.09 µs of numba's dispatch.
+
 Whether they run is :data:`vfil.jit.ENABLED`, read at every call (:mod:`vfil.jit`).
 """
 
@@ -18,65 +22,68 @@ import numpy as np
 
 from vfil.jit import njit
 
-__all__ = ["observers", "track", "velocity_update"]
+__all__ = ["N_BUFFERS", "N_CONSTANTS", "observers", "track", "velocity_update"]
+
+# Rows of the constants block, (N_CONSTANTS, n): per-joint values.
+A_V, B_V = 0, 1  # the pseudo-derivative's a and (1 − a)/T (1/s)
+OBS_GAIN = 2  # two rows: g·J_n of the DOB, then of the RFOB (N·m·s/rad)
+OBS_BLEND = 4  # two rows: 1 − exp(−g·T) of the DOB, then of the RFOB
+HALF_KP, HALF_KD, HALF_KF_OVER_J = 6, 7, 8  # the 4-channel law's halved gains
+INERTIA = 9  # J_n (kg·m²)
+LIMIT, NEG_LIMIT = 10, 11  # the torque limit and its negative (N·m)
+VISCOUS, COULOMB = 12, 13  # the friction model (N·m·s/rad, N·m)
+N_CONSTANTS = 14
+
+# Rows of the buffers block, (N_BUFFERS, rows, n).
+THETA, OMEGA, TAU_REF = 0, 1, 2  # θ (rad), ω (rad/s), the last τ_ref (N·m)
+FILTERS = 3  # two rows: the DOB's and the RFOB's filter states (N·m)
+ESTIMATES = 5  # two rows: τ̂_dis, then τ̂_res (N·m)
+GAIN_OMEGA = 7  # two rows: g·J_n·ω of each observer (N·m)
+TMP = 9  # ω/ω_c, then its tanh (between two kernels)
+MODEL = 10  # modelled gravity + friction (N·m)
+ACC = 11  # θ̈_ref (rad/s²)
+N_BUFFERS = 12
 
 
 @njit(cache=True, nogil=True)
 def velocity_update(
-    theta_in: np.ndarray,
-    theta: np.ndarray,
-    omega: np.ndarray,
-    a_v: np.ndarray,
-    b_v: np.ndarray,
-    inv_vscale: float,
-    tanh_arg: np.ndarray,
+    theta_in: np.ndarray, buffers: np.ndarray, constants: np.ndarray, inv_vscale: float
 ) -> None:
-    """Pseudo-derivative ω ← a·ω + (Δθ·b) (rad/s), θ ← θ_in (rad), and ω/ω_c into
-    ``tanh_arg`` for the Coulomb friction's tanh; all (rows, n)."""
-    rows, n = theta.shape
+    """Pseudo-derivative ω ← a·ω + (Δθ·b) (rad/s), θ ← θ_in (rad), and ω/ω_c into the TMP
+    rows for the Coulomb friction's tanh; ``theta_in`` is (rows, n)."""
+    rows, n = theta_in.shape
     for r in range(rows):
         for j in range(n):
-            step = (theta_in[r, j] - theta[r, j]) * b_v[j]
-            w = omega[r, j] * a_v[j] + step
-            omega[r, j] = w
-            theta[r, j] = theta_in[r, j]
-            tanh_arg[r, j] = w * inv_vscale
+            step = (theta_in[r, j] - buffers[THETA, r, j]) * constants[B_V, j]
+            w = buffers[OMEGA, r, j] * constants[A_V, j] + step
+            buffers[OMEGA, r, j] = w
+            buffers[THETA, r, j] = theta_in[r, j]
+            buffers[TMP, r, j] = w * inv_vscale
 
 
 @njit(cache=True, nogil=True)
-def observers(
-    omega: np.ndarray,
-    tau_ref: np.ndarray,
-    model: np.ndarray,
-    tanh_value: np.ndarray,
-    obs_gain: np.ndarray,
-    obs_blend: np.ndarray,
-    viscous: np.ndarray,
-    coulomb: np.ndarray,
-    filters: np.ndarray,
-    estimates: np.ndarray,
-    gain_omega: np.ndarray,
-) -> None:
-    """DOB (row 0 of the stacked pair) and RFOB (row 1): with ``model`` holding gravity (N·m),
-    adds viscous and Coulomb friction to it, then x ← x + (u − x)·α and τ̂ = x − g·J_n·ω."""
-    rows, n = omega.shape
+def observers(buffers: np.ndarray, constants: np.ndarray) -> None:
+    """DOB (filter 0) and RFOB (filter 1): with the MODEL rows holding gravity (N·m), adds
+    viscous and Coulomb friction (TMP holding the tanh) to it, then x ← x + (u − x)·α and
+    τ̂ = x − g·J_n·ω."""
+    rows, n = buffers.shape[1], buffers.shape[2]
     for r in range(rows):
         for j in range(n):
-            w = omega[r, j]
-            friction_model = model[r, j] + viscous[j] * w
-            friction_model = friction_model + tanh_value[r, j] * coulomb[j]
-            model[r, j] = friction_model
+            w = buffers[OMEGA, r, j]
+            friction_model = buffers[MODEL, r, j] + constants[VISCOUS, j] * w
+            friction_model = friction_model + buffers[TMP, r, j] * constants[COULOMB, j]
+            buffers[MODEL, r, j] = friction_model
             for s in range(2):
-                go = obs_gain[s, 0, j] * w
-                gain_omega[s, r, j] = go
-                u = go + tau_ref[r, j]
+                go = constants[OBS_GAIN + s, j] * w
+                buffers[GAIN_OMEGA + s, r, j] = go
+                u = go + buffers[TAU_REF, r, j]
                 if s == 1:
                     u = u - friction_model
-                u = u - filters[s, r, j]
-                u = u * obs_blend[s, 0, j]
-                x = filters[s, r, j] + u
-                filters[s, r, j] = x
-                estimates[s, r, j] = x - go
+                u = u - buffers[FILTERS + s, r, j]
+                u = u * constants[OBS_BLEND + s, j]
+                x = buffers[FILTERS + s, r, j] + u
+                buffers[FILTERS + s, r, j] = x
+                buffers[ESTIMATES + s, r, j] = x - go
 
 
 @njit(cache=True, nogil=True)
@@ -84,43 +91,33 @@ def track(
     theta_ref: np.ndarray,
     omega_ref: np.ndarray,
     tau_other: np.ndarray,
-    theta: np.ndarray,
-    omega: np.ndarray,
-    tau_res: np.ndarray,
-    tau_dis: np.ndarray,
-    half_kp: np.ndarray,
-    half_kd: np.ndarray,
-    half_kf_over_j: np.ndarray,
-    inertia: np.ndarray,
-    limit: np.ndarray,
-    neg_limit: np.ndarray,
-    acc: np.ndarray,
-    tau: np.ndarray,
+    buffers: np.ndarray,
+    constants: np.ndarray,
 ) -> bool:
-    """The 4-channel law θ̈_ref (rad/s²) into ``acc``; then, only if all of it is finite,
-    τ_ref = J_n·θ̈_ref + τ̂_dis saturated (N·m) into ``tau``. Returns whether ``tau`` was
-    written. The references may be views of θ, ω, τ̂_res (the other row): only ``acc`` and
-    ``tau`` are written."""
-    rows, n = theta.shape
+    """The 4-channel law θ̈_ref (rad/s²) into the ACC rows; then, only if all of it is finite,
+    τ_ref = J_n·θ̈_ref + τ̂_dis saturated (N·m) into the TAU_REF rows. Returns whether τ_ref
+    was written. The references may be views of θ, ω, τ̂_res (the other row): only ACC and
+    TAU_REF are written."""
+    rows, n = theta_ref.shape
     finite = True
     for r in range(rows):
         for j in range(n):
-            a = (theta_ref[r, j] - theta[r, j]) * half_kp[j]
-            d = (omega_ref[r, j] - omega[r, j]) * half_kd[j]
+            a = (theta_ref[r, j] - buffers[THETA, r, j]) * constants[HALF_KP, j]
+            d = (omega_ref[r, j] - buffers[OMEGA, r, j]) * constants[HALF_KD, j]
             a = a + d
-            f = (tau_other[r, j] + tau_res[r, j]) * half_kf_over_j[j]
+            f = (tau_other[r, j] + buffers[ESTIMATES + 1, r, j]) * constants[HALF_KF_OVER_J, j]
             a = a - f
-            acc[r, j] = a
+            buffers[ACC, r, j] = a
             if not np.isfinite(a):
                 finite = False
     if not finite:
         return False
     for r in range(rows):
         for j in range(n):
-            t = inertia[j] * acc[r, j] + tau_dis[r, j]
-            if t < neg_limit[j]:
-                t = neg_limit[j]
-            if t > limit[j]:
-                t = limit[j]
-            tau[r, j] = t
+            t = constants[INERTIA, j] * buffers[ACC, r, j] + buffers[ESTIMATES, r, j]
+            if t < constants[NEG_LIMIT, j]:
+                t = constants[NEG_LIMIT, j]
+            if t > constants[LIMIT, j]:
+                t = constants[LIMIT, j]
+            buffers[TAU_REF, r, j] = t
     return True

@@ -11,7 +11,7 @@ import mujoco
 import numpy as np
 
 from vfil import jit
-from vfil.robot import kernels
+from vfil.robot import kernels, mujoco_c
 from vfil.robot.crane_x7 import CONTROLLED_JOINTS, N_CONTROLLED, ArmParameters
 from vfil.robot.scene import single_arm_mjcf
 
@@ -58,6 +58,44 @@ class GravityModel:
             )
             for k in range(rows + 1)
         ]
+        # The same addresses, packed for the one-call kernel (vfil.robot.kernels.gravity_bias).
+        self._index_by_rows = []
+        for k in range(rows + 1):
+            index = np.zeros((4, k, N_CONTROLLED), dtype=np.int64)
+            index[0], index[2] = self._qadr[:k], self._dofadr[:k]
+            index[1, :, 0], index[3, :, 0] = self._finger_b_q[:k], self._finger_b_dof[:k]
+            self._index_by_rows.append(index)
+        self._bind()
+
+    def _bind(self) -> None:
+        """The views and addresses the 500 Hz path uses, taken from this object's own MuJoCo
+        model, data and RNE buffer (again after unpickling: addresses belong to a process)."""
+        self._qpos = self._data.qpos  # a view of MjData's buffer, fetched once
+        addresses = mujoco_c.ADDRESSES
+        self._handles = (
+            None
+            if addresses is None
+            else np.array(
+                [
+                    addresses["mj_kinematics"],
+                    addresses["mj_comPos"],
+                    addresses["mj_rne"],
+                    self._model._address,
+                    self._data._address,
+                    self._bias.ctypes.data,
+                ],
+                dtype=np.int64,
+            )
+        )
+
+    def __getstate__(self) -> dict[str, object]:
+        state = dict(self.__dict__)
+        del state["_qpos"], state["_handles"]
+        return state
+
+    def __setstate__(self, state: dict[str, object]) -> None:
+        self.__dict__.update(state)
+        self._bind()
 
     def into(self, theta_rad: np.ndarray, out: np.ndarray) -> np.ndarray:
         """Gravity torques (N·m) for angles (rad) of shape (k, 7), k <= rows, written to ``out``.
@@ -67,9 +105,15 @@ class GravityModel:
         k = theta_rad.shape[0]
         if k > self.rows:
             raise ValueError(f"GravityModel built for {self.rows} arm(s), got {k}")
+        if jit.ENABLED and self._handles is not None:
+            # One call: the scatter, MuJoCo's three functions and the gather (the same work).
+            kernels.gravity_bias(
+                theta_rad, self._qpos, self._bias, self._index_by_rows[k], self._handles, out
+            )
+            return out
         qadr, finger_q, dofadr, finger_dof, finger_load = self._by_rows[k]
         m, d, bias = self._model, self._data, self._bias
-        qpos = d.qpos
+        qpos = self._qpos
         if jit.ENABLED:
             kernels.gravity_scatter(theta_rad, qpos, qadr, finger_q)
             mujoco.mj_kinematics(m, d)

@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from vfil.jit import njit
+from vfil.robot.mujoco_c import call_model_data, call_rne
 
 _PLAIN = 1e300
 """Values up to this size cannot overflow the NumPy path's sums (a few dozen terms): the
@@ -18,6 +19,7 @@ then decides exactly as before: NaN, ±inf, or a finite sum that overflows)."""
 __all__ = [
     "copy_if_finite",
     "copy_row_if_finite",
+    "gravity_bias",
     "gravity_gather",
     "gravity_scatter",
     "read_encoders",
@@ -71,33 +73,36 @@ def copy_row_if_finite(source: np.ndarray, target: np.ndarray, row: int) -> bool
     return True
 
 
+INV_LSB, LSB, NEG_LIMIT, LIMIT = 0, 1, 2, 3
+"""Rows of :func:`servo_torques`' (4, rows, n) constants: 1/LSB and the LSB of the current
+command (N·m), the negative and the positive torque limits (N·m)."""
+
+
 @njit(cache=True, nogil=True)
 def servo_torques(
     command: np.ndarray,
-    inv_lsb: np.ndarray,
-    lsb: np.ndarray,
+    constants: np.ndarray,
     quantize: bool,
     noise: np.ndarray,
-    add_noise: bool,
-    neg_limit: np.ndarray,
-    limit: np.ndarray,
+    noise_row: int,
     applied: np.ndarray,
     ctrl: np.ndarray,
 ) -> None:
     """What the servos apply (no arm holding): the command (N·m) quantized to the current
-    LSB, plus the period's noise, saturated; into ``applied`` and the actuators' ``ctrl``."""
+    LSB, plus the period's noise ``noise[noise_row]`` (none if ``noise_row`` < 0), saturated;
+    into ``applied`` and the actuators' ``ctrl``."""
     rows, n = command.shape
     for r in range(rows):
         for j in range(n):
             t = command[r, j]
             if quantize:
-                t = np.rint(t * inv_lsb[j]) * lsb[j]
-            if add_noise:
-                t = t + noise[r, j]
-            if t < neg_limit[r, j]:  # NaN compares false: it propagates, as through np.clip
-                t = neg_limit[r, j]
-            if t > limit[r, j]:
-                t = limit[r, j]
+                t = np.rint(t * constants[INV_LSB, r, j]) * constants[LSB, r, j]
+            if noise_row >= 0:
+                t = t + noise[noise_row, r, j]
+            if t < constants[NEG_LIMIT, r, j]:  # NaN compares false: it propagates, as np.clip
+                t = constants[NEG_LIMIT, r, j]
+            if t > constants[LIMIT, r, j]:
+                t = constants[LIMIT, r, j]
             applied[r, j] = t
             ctrl[r, j] = t
 
@@ -126,3 +131,34 @@ def gravity_gather(
         for j in range(n):
             out[r, j] = bias[dofadr[r, j]]
         out[r, n - 1] = out[r, n - 1] + bias[finger_dof[r]]
+
+
+@njit(cache=True, nogil=True)
+def gravity_bias(
+    theta: np.ndarray,
+    qpos: np.ndarray,
+    bias: np.ndarray,
+    index: np.ndarray,
+    handles: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """The gravity model's whole pass: :func:`gravity_scatter`, then MuJoCo's
+    ``mj_kinematics``, ``mj_comPos`` and ``mj_rne`` (no acceleration) into ``bias``, then
+    :func:`gravity_gather`, for (k, n) angles (rad) into (k, n) torques (N·m).
+
+    ``index`` is (4, k, n) int64: the joints' qpos addresses, finger b's qpos address (column
+    0), the joints' dof addresses, finger b's dof address (column 0). ``handles`` is int64:
+    the addresses of the three functions, of the ``mjModel`` and the ``mjData``, and of
+    ``bias``'s data (:mod:`vfil.robot.mujoco_c`)."""
+    k, n = theta.shape
+    for r in range(k):
+        for j in range(n):
+            qpos[index[0, r, j]] = theta[r, j]
+        qpos[index[1, r, 0]] = theta[r, n - 1]
+    call_model_data(handles[0], handles[3], handles[4])
+    call_model_data(handles[1], handles[3], handles[4])
+    call_rne(handles[2], handles[3], handles[4], handles[5])
+    for r in range(k):
+        for j in range(n):
+            out[r, j] = bias[index[2, r, j]]
+        out[r, n - 1] = out[r, n - 1] + bias[index[3, r, 0]]

@@ -114,6 +114,7 @@ class SimArm(Arm):
         self._sim = sim
         self._index = index
         self.name = name
+        self._encoder_row = sim._encoders[index]  # a view, updated in place every step
 
     def connect(self) -> None:
         """Nothing to open: the simulated servos are always there; leaves a hold, if any."""
@@ -134,7 +135,7 @@ class SimArm(Arm):
 
     def read_joint_angles_into(self, out: np.ndarray) -> np.ndarray:
         """Writes the encoder reading (rad) into ``out`` (7,) and returns it (no allocation)."""
-        np.copyto(out, self._sim._encoders[self._index])
+        np.copyto(out, self._encoder_row)
         return out
 
     def command_joint_torques(self, torque_nm: np.ndarray) -> None:
@@ -240,8 +241,16 @@ class BilateralSim(ArmPair):
         self._qpos = self.data.qpos
         self._ctrl = self.data.ctrl[: n_arms * N_CONTROLLED].reshape(shape)
         self._command = np.zeros(shape)
-        self._no_noise = np.zeros(shape)  # what the servo kernel reads when there is no noise
         self._add_noise = bool(self._noise_std)
+        # The servo kernel's constants in one block (one argument), copies of those above.
+        self._servo_constants = np.stack(
+            [
+                np.broadcast_to(self._inv_lsb, shape),
+                np.broadcast_to(self._lsb, shape),
+                self._neg_limits2,
+                self._limits2,
+            ]
+        )
         self.applied_torque_nm = np.zeros(shape)
         self._holding = np.zeros(n_arms, dtype=bool)
         self._any_holding = False
@@ -404,16 +413,19 @@ class BilateralSim(ArmPair):
     def step(self) -> None:
         """Advances the world one control period with the torques held (zero-order hold)."""
         if jit.ENABLED and not self._any_holding:
-            noise = self._next_noise() if self._add_noise else self._no_noise
+            row = -1  # no noise
+            if self._add_noise:
+                if self._noise_index >= len(self._noise):
+                    self._next_noise()  # draws the next block and takes its first row
+                else:
+                    self._noise_index += 1
+                row = self._noise_index - 1
             kernels.servo_torques(
                 self._command,
-                self._inv_lsb,
-                self._lsb,
+                self._servo_constants,
                 self._quantize_torque,
-                noise,
-                self._add_noise,
-                self._neg_limits2,
-                self._limits2,
+                self._noise,
+                row,
                 self.applied_torque_nm,
                 self._ctrl,
             )
