@@ -58,7 +58,7 @@ class GravityModel:
             )
             for k in range(rows + 1)
         ]
-        # The same addresses, packed for the one-call kernel (vfil.robot.kernels.gravity_bias).
+        # The same index arrays, packed for the one-call kernel (vfil.robot.kernels.gravity_bias).
         self._index_by_rows = []
         for k in range(rows + 1):
             index = np.zeros((4, k, N_CONTROLLED), dtype=np.int64)
