@@ -11,18 +11,14 @@ import sys
 from pathlib import Path
 
 import numpy as np
+from paired_table import key
 
 WALL_CLOCK = {"real_time_factor"}  # the only record field that times the machine
 
 
 def records(root: Path) -> dict[tuple, dict]:
     rows = json.loads((root / "results.json").read_text())
-    return {
-        (r["method"], r["height_cm"], r["f_label"], r["trial"], r["seed"]): {
-            k: v for k, v in r.items() if k not in WALL_CLOCK
-        }
-        for r in rows
-    }
+    return {key(r): {k: v for k, v in r.items() if k not in WALL_CLOCK} for r in rows}
 
 
 def main() -> int:

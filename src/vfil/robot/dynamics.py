@@ -47,24 +47,17 @@ class GravityModel:
         self._finger_b_q = np.array([qpos(p + "finger_b") for p in prefixes])
         self._finger_b_dof = np.array([dof(p + "finger_b") for p in prefixes])
         self._bias = np.zeros(m.nv)
-        # Per row count k: the index arrays and a buffer for finger b's load, made once.
-        self._by_rows = [
-            (
-                self._qadr[:k],
-                self._finger_b_q[:k],
-                self._dofadr[:k],
-                self._finger_b_dof[:k],
-                np.zeros(k),
-            )
-            for k in range(rows + 1)
-        ]
-        # The same index arrays, packed for the one-call kernel (vfil.robot.kernels.gravity_bias).
+        # Per row count k, made once: the joints' and finger b's qpos and dof addresses packed
+        # in one (4, k, 7) array, the one-call kernel's argument (vfil.robot.kernels.
+        # gravity_bias), the same arrays as views of it, and a buffer for finger b's load.
         self._index_by_rows = []
+        self._by_rows = []
         for k in range(rows + 1):
             index = np.zeros((4, k, N_CONTROLLED), dtype=np.int64)
             index[0], index[2] = self._qadr[:k], self._dofadr[:k]
             index[1, :, 0], index[3, :, 0] = self._finger_b_q[:k], self._finger_b_dof[:k]
             self._index_by_rows.append(index)
+            self._by_rows.append((index[0], index[1, :, 0], index[2], index[3, :, 0], np.zeros(k)))
         self._bind()
 
     def _bind(self) -> None:

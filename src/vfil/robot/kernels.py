@@ -150,15 +150,8 @@ def gravity_bias(
     0), the joints' dof addresses, finger b's dof address (column 0). ``handles`` is int64:
     the addresses of the three functions, of the ``mjModel`` and the ``mjData``, and of
     ``bias``'s data (:mod:`vfil.robot.mujoco_c`)."""
-    k, n = theta.shape
-    for r in range(k):
-        for j in range(n):
-            qpos[index[0, r, j]] = theta[r, j]
-        qpos[index[1, r, 0]] = theta[r, n - 1]
+    gravity_scatter(theta, qpos, index[0], index[1, :, 0])
     call_model_data(handles[0], handles[3], handles[4])
     call_model_data(handles[1], handles[3], handles[4])
     call_rne(handles[2], handles[3], handles[4], handles[5])
-    for r in range(k):
-        for j in range(n):
-            out[r, j] = bias[index[2, r, j]]
-        out[r, n - 1] = out[r, n - 1] + bias[index[3, r, 0]]
+    gravity_gather(bias, index[2], index[3, :, 0], out)

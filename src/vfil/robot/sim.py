@@ -222,10 +222,17 @@ class BilateralSim(ArmPair):
             self._board_geom = self._eraser_geom = self._eraser_body = -1
             self._eraser_handle_geom = -1
         self.torque_limits_nm = cfg.arm.torque_limits_nm
-        self._limits2 = np.broadcast_to(self.torque_limits_nm, (n_arms, N_CONTROLLED)).copy()
-        self._lsb = np.asarray(cfg.sensors.torque_lsb_nm)
-        self._quantize_torque = bool(self._lsb.all())
-        self._inv_lsb = 1.0 / self._lsb if self._quantize_torque else self._lsb
+        lsb = np.asarray(cfg.sensors.torque_lsb_nm, dtype=float)
+        self._quantize_torque = bool(lsb.all())
+        # The servos' constants in one (4, n_arms, 7) block, the servo kernel's one argument;
+        # the NumPy path's names below are views of its rows.
+        block = self._servo_constants = np.zeros((4, n_arms, N_CONTROLLED))
+        block[kernels.INV_LSB] = 1.0 / lsb if self._quantize_torque else lsb
+        block[kernels.LSB] = lsb
+        block[kernels.LIMIT] = self.torque_limits_nm
+        block[kernels.NEG_LIMIT] = -block[kernels.LIMIT]
+        self._inv_lsb, self._lsb = block[kernels.INV_LSB, 0], block[kernels.LSB, 0]
+        self._limits2, self._neg_limits2 = block[kernels.LIMIT], block[kernels.NEG_LIMIT]
         counts = cfg.sensors.encoder_counts_per_rev
         self._counts_per_rad = counts / (2 * math.pi) if counts else 0.0
         # Actuators are declared leader first, then follower, in joint order: one slice writes all.
@@ -235,22 +242,12 @@ class BilateralSim(ArmPair):
         self._hold_kd = _HOLD_KD * np.asarray(cfg.arm.nominal_inertia)
         # The 500 Hz path's buffers and MjData views, made once and updated in place.
         shape = (n_arms, N_CONTROLLED)
-        self._neg_limits2 = -self._limits2
         self._substeps = cfg.substeps
         self._noise_std = cfg.sensors.torque_noise_std_nm
         self._qpos = self.data.qpos
         self._ctrl = self.data.ctrl[: n_arms * N_CONTROLLED].reshape(shape)
         self._command = np.zeros(shape)
         self._add_noise = bool(self._noise_std)
-        # The servo kernel's constants in one block (one argument), copies of those above.
-        self._servo_constants = np.stack(
-            [
-                np.broadcast_to(self._inv_lsb, shape),
-                np.broadcast_to(self._lsb, shape),
-                self._neg_limits2,
-                self._limits2,
-            ]
-        )
         self.applied_torque_nm = np.zeros(shape)
         self._holding = np.zeros(n_arms, dtype=bool)
         self._any_holding = False
@@ -317,14 +314,20 @@ class BilateralSim(ArmPair):
     def _encoder(self, arm: int) -> np.ndarray:
         return self._encoders[arm].copy()
 
-    def _next_noise(self) -> np.ndarray:
-        """Current-path noise for one period (N·m), drawn from the seeded stream in blocks."""
+    def _next_noise_row(self) -> int:
+        """The row of :attr:`_noise` that holds this period's current-path noise (N·m), drawn
+        from the seeded stream in blocks."""
         if self._noise_index >= len(self._noise):
             std = self.config.sensors.torque_noise_std_nm
             self._noise = self._rng.normal(0.0, std, (4096, self._n_arms, N_CONTROLLED))
             self._noise_index = 0
         self._noise_index += 1
-        return self._noise[self._noise_index - 1]
+        return self._noise_index - 1
+
+    def _next_noise(self) -> np.ndarray:
+        """Current-path noise for one period (N·m), (n_arms, 7)."""
+        row = self._next_noise_row()  # first: it may draw a new block
+        return self._noise[row]
 
     def _set_command(self, arm: int, torque_nm: np.ndarray) -> None:
         tau = np.asarray(torque_nm, dtype=float)
@@ -413,13 +416,7 @@ class BilateralSim(ArmPair):
     def step(self) -> None:
         """Advances the world one control period with the torques held (zero-order hold)."""
         if jit.ENABLED and not self._any_holding:
-            row = -1  # no noise
-            if self._add_noise:
-                if self._noise_index >= len(self._noise):
-                    self._next_noise()  # draws the next block and takes its first row
-                else:
-                    self._noise_index += 1
-                row = self._noise_index - 1
+            row = self._next_noise_row() if self._add_noise else -1  # -1: no noise
             kernels.servo_torques(
                 self._command,
                 self._servo_constants,
