@@ -5,6 +5,11 @@ Times ``ModelLeader.command`` over a simulated trial with a model that costs not
 a precomputed output), so what is left is the runtime's own work per 2 ms control step: the
 scheduler, the model-step bookkeeping and the interpolation. All modes are measured in the same
 run, interleaved, best of ``--repeats``; the budget for interpolation is 5 µs per step over hold.
+The follower's base yaw strokes at 0.95 f (the other joints still), so that the rows with the
+tempo servo (``tempo 0.5``: ``--tempo-servo 0.5``) time its turning points and retime the clock
+twice a period, as in a trial that runs 5 % slow; ``guard`` rows add the offset guard (the
+command's angles kept within a bound of the follower's, ``--offset-guard``), the evaluation's
+defaults being ``ramp``, the lead, tempo 0.5 and the guard.
 """
 
 from __future__ import annotations
@@ -35,15 +40,44 @@ class FreeModel:
         return self.y
 
 
-def _time(mode: str, f_hz: float, steps: int, lead_s: float) -> float:
-    leader = ModelLeader(FreeModel(), "vfil", f_hz, interpolation=mode, lead_s=lead_s)
-    state = JointState(np.zeros(7), np.zeros(7), np.zeros(7))
-    leader.start(state)
+def _followers(f_hz: float, steps: int) -> list[JointState]:
+    """The follower at each control step: the base yaw strokes ±0.15 rad at 0.95 f."""
+    w = 2 * np.pi * 0.95 * f_hz
+    t = 0.002 * np.arange(steps)
+    states = []
+    for k in range(steps):
+        theta, omega = np.zeros(7), np.zeros(7)
+        theta[0], omega[0] = 0.15 * np.sin(w * t[k]), 0.15 * w * np.cos(w * t[k])
+        states.append(JointState(theta, omega, np.zeros(7)))
+    return states
+
+
+_GUARD = np.full(7, 0.01)  # rad: of the order of the demonstrations' largest offsets
+
+
+def _time(
+    mode: str,
+    f_hz: float,
+    followers: list[JointState],
+    lead_s: float,
+    tempo_gain: float,
+    guard: bool,
+) -> float:
+    leader = ModelLeader(
+        FreeModel(),
+        "vfil",
+        f_hz,
+        interpolation=mode,
+        lead_s=lead_s,
+        tempo_gain=tempo_gain,
+        offset_limit_rad=_GUARD if guard else None,
+    )
+    leader.start(followers[0])
     command = leader.command
     start = time.perf_counter()
-    for k in range(steps):
+    for k, state in enumerate(followers):
         command(k, state)
-    return (time.perf_counter() - start) / steps
+    return (time.perf_counter() - start) / len(followers)
 
 
 def main() -> None:
@@ -55,19 +89,28 @@ def main() -> None:
     parser.add_argument("--lead", type=float, default=0.007, help="lead (s)")
     args = parser.parse_args()
     steps = round(args.seconds / 0.002)
-    best = {(m, lead): np.inf for m in INTERPOLATIONS for lead in (0.0, args.lead)}
+    followers = _followers(args.frequency, steps)
+    best = {(m, lead, 0.0, False): np.inf for m in INTERPOLATIONS for lead in (0.0, args.lead)}
+    best |= {(m, args.lead, 0.5, False): np.inf for m in INTERPOLATIONS}
+    best |= {(m, args.lead, 0.5, True): np.inf for m in INTERPOLATIONS}
     for _ in range(args.repeats):
         for key in best:
-            best[key] = min(best[key], _time(key[0], args.frequency, steps, key[1]))
+            best[key] = min(best[key], _time(key[0], args.frequency, followers, *key[1:]))
     print(
         f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores; "
         f"numpy {np.__version__}; {steps} control steps at {args.frequency:g} Hz, "
         f"best of {args.repeats}"
     )
-    hold = best[("hold", 0.0)]
-    print(f"{'mode':<12} {'lead (ms)':>9} {'µs/step':>9} {'over hold':>10}")
-    for (mode, lead), t in best.items():
-        print(f"{mode:<12} {lead * 1e3:>9.1f} {t * 1e6:>9.2f} {(t - hold) * 1e6:>+10.2f}")
+    hold = best[("hold", 0.0, 0.0, False)]
+    print(
+        f"{'mode':<12} {'lead (ms)':>9} {'tempo':>6} {'guard':>6} {'µs/step':>9} {'over hold':>10}"
+    )
+    for (mode, lead, gain, guard), t in best.items():
+        tempo = f"{gain:g}" if gain else "off"
+        print(
+            f"{mode:<12} {lead * 1e3:>9.1f} {tempo:>6} {'on' if guard else 'off':>6} "
+            f"{t * 1e6:>9.2f} {(t - hold) * 1e6:>+10.2f}"
+        )
 
 
 if __name__ == "__main__":

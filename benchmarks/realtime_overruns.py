@@ -9,7 +9,9 @@ the safety supervisor is then off, as a random model would be stopped within 0.5
 that stops early is reported as such, not counted),
 and prints late control periods and late model steps: ``hold`` and ``predictive`` give the
 model a whole model period, ``ramp`` one control period (its output is needed from the next
-control step on).
+control step on). The last row, ``ramp+guard+tempo``, is the evaluation's default runtime:
+``ramp`` with the offset guard (its bound from ``--data``'s demonstrations, else 0.01 rad per
+joint) and VFIL's tempo servo at gain 0.5.
 
 Before each mode a **floor** run paces a loop that does nothing but spin ``--floor-work-us``
 per period on the same :class:`WallClock` for as long: the late periods a loop with no model,
@@ -32,6 +34,7 @@ from typing import TypeVar
 import numpy as np
 import torch
 
+from vfil.eval.protocol import demonstrated_offset_rad
 from vfil.eval.trial import TrialConfig, TrialSpec, trial_rig_config
 from vfil.model import F2FL, ChannelScaler, ModelConfig, StepPolicy
 from vfil.rig import Rig
@@ -88,6 +91,9 @@ def main() -> None:
     parser.add_argument(
         "--floor-work-us", type=float, default=300.0, help="work per period of the floor run (µs)"
     )
+    parser.add_argument(
+        "--data", type=Path, default=None, help="demonstrations that bound the offset guard"
+    )
     args = parser.parse_args()
     torch.set_num_threads(1)
     if args.checkpoint is not None:
@@ -110,8 +116,13 @@ def main() -> None:
         f"{'worst ms':>10}{'steal ms':>10}"
     )
 
-    def run(mode: str, wait: bool, seconds: float) -> tuple[LoopStats, ModelLeader]:
-        """One real-time run of ``seconds`` in interpolation ``mode``."""
+    guard = demonstrated_offset_rad(args.data) if args.data is not None else np.full(7, 0.01)
+
+    def run(
+        mode: str, wait: bool, seconds: float, defaults: bool = False
+    ) -> tuple[LoopStats, ModelLeader]:
+        """One real-time run of ``seconds`` in interpolation ``mode`` (with ``defaults``, the
+        offset guard and the tempo servo too)."""
         rig = Rig(trial_rig_config(TrialSpec("vfil", 0.10, 0.6, 0, 1), TrialConfig()))
         leader = ModelLeader(
             policy,
@@ -121,13 +132,16 @@ def main() -> None:
             model_process=args.process,
             interpolation=mode,
             wait_for_model=wait,
+            tempo_gain=0.5 if defaults else 0.0,
+            offset_limit_rad=guard if defaults else None,
         )
         loop = AutonomousLoop(rig.sim, rig.follower_controller(), leader, Supervisor(supervisor))
         return loop.run(round(seconds / rig.sim.control_period_s), realtime=True), leader
 
     run("hold", True, 1.0)  # warm up (the kernels' cache, the first model steps, page faults)
     periods = round(args.seconds / CONTROL_PERIOD_S)
-    for mode, wait in [(mode, True) for mode in INTERPOLATIONS] + [("ramp", False)]:
+    rows = [(mode, True, False) for mode in INTERPOLATIONS] + [("ramp", False, False)]
+    for mode, wait, defaults in [*rows, ("ramp", True, True)]:
         (late, worst), stolen = with_steal(
             floor_run, args.seconds, args.floor_work_us * 1e-6, CONTROL_PERIOD_S
         )
@@ -135,8 +149,8 @@ def main() -> None:
             f"{'  floor':<18}{periods:>8d}{late:>10d}{'':>12}{'':>10}"
             f"{worst * 1e3:>10.2f}{stolen * 1e3:>10.0f}"
         )
-        (stats, leader), stolen = with_steal(run, mode, wait, args.seconds)
-        name = mode if wait else f"{mode} (no wait)"
+        (stats, leader), stolen = with_steal(run, mode, wait, args.seconds, defaults)
+        name = "ramp+guard+tempo" if defaults else mode if wait else f"{mode} (no wait)"
         if stats.failure is not None:
             print(f"{name:<18}{stats.control_steps:>8d}  stopped early: {stats.failure}")
             continue

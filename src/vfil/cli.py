@@ -729,6 +729,42 @@ def _add_runtime_options(parser: argparse.ArgumentParser) -> None:
         "trial's final and mean lead are in results.json). Tried and not adopted: "
         "docs/runtime.md",
     )
+    parser.add_argument(
+        "--tempo-servo",
+        type=float,
+        default=0.5,
+        metavar="GAIN",
+        help="GAIN in (0, 1]: the runtime times each stroke period the follower achieves "
+        "(turning points of --tempo-joint) and corrects the rate of VFIL's normalized time by "
+        "GAIN x its log error, so that the motion keeps the commanded tempo (VFIL only; each "
+        "trial's clock gain is in results.json); default 0.5 (chosen at the training labels, "
+        "docs/runtime.md); 0: the paper's clock at the commanded f",
+    )
+    parser.add_argument(
+        "--tempo-joint",
+        type=int,
+        default=0,
+        metavar="J",
+        help="joint (0-6) the tempo servo times; default 0, the base yaw that sweeps the stroke",
+    )
+    parser.add_argument(
+        "--tempo-hysteresis",
+        type=float,
+        default=0.1,
+        metavar="RAD",
+        help="the tempo servo's turning-point band (rad, default 0.1: 40 %% of the wiping "
+        "stroke's peak-to-peak on the base yaw, above the swings of the approach)",
+    )
+    parser.add_argument(
+        "--offset-guard",
+        type=float,
+        default=1.0,
+        metavar="K",
+        help="keep the commanded angles within K x the largest leader-follower offset of the "
+        "demonstrations (per joint, from --data: give the data the model was trained on) of "
+        "the follower's measured angles; default 1 (the offsets the demonstrations had, no "
+        "more; chosen at the training labels, docs/runtime.md); 0: the model's command as it is",
+    )
 
 
 def _runtime_from_args(args: argparse.Namespace):  # -> RuntimeConfig
@@ -741,6 +777,10 @@ def _runtime_from_args(args: argparse.Namespace):  # -> RuntimeConfig
         velocity_reference=args.velocity_reference,
         label_input=args.label_input,
         adapt_lead=args.adapt_lead,
+        tempo_gain=args.tempo_servo,
+        tempo_joint=args.tempo_joint,
+        tempo_hysteresis_rad=args.tempo_hysteresis,
+        offset_guard=args.offset_guard,
     )
 
 

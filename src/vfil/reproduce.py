@@ -475,9 +475,18 @@ def _runtime_line(settings: Path) -> str:
     label = runtime.get("label_input", "commanded")
     periods = runtime.get("adapt_lead")
     adapted = f" adapted in each trial over {periods:g} periods" if periods else ""
+    gain, joint = runtime.get("tempo_gain"), runtime.get("tempo_joint")
+    tempo = f", VFIL's tempo servo at gain {gain:g} on joint {joint}" if gain else ""
+    guard = runtime.get("offset_guard")
+    bound = (
+        f", offset guard {guard:g} x the demonstrated leader-follower offsets"
+        if guard
+        else ", no offset guard"
+    )
     return (
         f"interpolation `{runtime.get('interpolation')}`, lead `{runtime.get('lead')}`{adapted}, "
-        f"label input `{label}`" + (f" (measured tracking lags: {measured})" if measured else "")
+        f"label input `{label}`{tempo}{bound}"
+        + (f" (measured tracking lags: {measured})" if measured else "")
     )
 
 

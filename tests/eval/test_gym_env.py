@@ -114,7 +114,7 @@ def _through_env(checkpoint: Path, spec, runtime: RuntimeConfig, latency: str = 
 
 
 def test_a_vfil_policy_through_the_env_gives_the_evaluation_trial_for_trial(vfil_run):
-    runtime = RuntimeConfig(lead=0.004)
+    runtime = RuntimeConfig(lead=0.004, offset_guard=0.0)  # the env passes the agent on as it is
     plan = EvaluationPlan(methods=("vfil",), heights_m=(0.10,), labels_hz=(0.4, 1.4), trials=2)
     sources = Sources(vfil_checkpoint=vfil_run, runtime=runtime)
     traces = vfil_run.parent / "traces"
@@ -159,7 +159,7 @@ def test_reset_mid_trial_starts_a_fresh_identical_trial():
 
 
 def test_an_evaluation_with_the_model_in_its_own_process_records_the_same_trials(vfil_run):
-    runtime = RuntimeConfig(lead=0.004)
+    runtime = RuntimeConfig(lead=0.004, offset_guard=0.0)  # the env passes the agent on as it is
     plan = EvaluationPlan(methods=("vfil",), heights_m=(0.10,), labels_hz=(1.4,), trials=2)
     inline = evaluate(plan, Sources(vfil_checkpoint=vfil_run, runtime=runtime), SHORT, workers=1)
     apart = evaluate(

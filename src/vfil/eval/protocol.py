@@ -14,6 +14,8 @@ from pathlib import Path
 import numpy as np
 
 from vfil.arguments import check_range
+from vfil.channels import N_JOINTS
+from vfil.data.dataset import iter_dataset
 from vfil.eval.executor import TrialExecutor, make_executor
 from vfil.eval.latency import follower_tracking_lag
 from vfil.eval.playback import playback_demonstration
@@ -153,6 +155,22 @@ def _measure_lead(
 
 
 _POLICIES: dict[str, tuple[StepPolicy | EnsemblePolicy, Checkpoint]] = {}
+_OFFSETS: dict[str, np.ndarray] = {}
+
+
+def demonstrated_offset_rad(dataset: Path) -> np.ndarray:
+    """The largest |θ_leader − θ_follower| (rad) per joint over every demonstration of
+    ``dataset``: how far ahead of the follower a leader ever was (cached per process)."""
+    key = str(dataset)
+    if key not in _OFFSETS:
+        largest = np.zeros(N_JOINTS)
+        for episode in iter_dataset(dataset):
+            offset = np.abs(np.asarray(episode.leader_theta) - np.asarray(episode.follower_theta))
+            np.maximum(largest, offset.max(axis=0), out=largest)
+        if not (largest > 0).all():
+            raise ValueError(f"{dataset}: a joint's leader never left its follower: no bound")
+        _OFFSETS[key] = largest
+    return _OFFSETS[key]
 
 
 def _policy(path: Path) -> tuple[StepPolicy | EnsemblePolicy, Checkpoint]:
@@ -202,6 +220,11 @@ def make_leader(
     lead = sources.lead_for(spec.height_m, spec.f_label_hz)
     if lead is None:
         lead = _measure_lead(sources, spec.height_m, spec.f_label_hz, config or TrialConfig())
+    offset_limit = None
+    if sources.runtime.offset_guard:
+        if sources.dataset is None:
+            raise ValueError("the offset guard is bounded by the demonstrations: give --data DIR")
+        offset_limit = sources.runtime.offset_guard * demonstrated_offset_rad(sources.dataset)
     label_range = None
     if sources.runtime.label_input == "clamped":
         labels = training_labels_hz(checkpoint)
@@ -218,6 +241,10 @@ def make_leader(
         interpolation=sources.runtime.interpolation,
         lead_s=lead,
         adapt_lead=sources.runtime.adapt_lead,
+        tempo_gain=sources.runtime.tempo_gain if spec.method == "vfil" else 0.0,
+        tempo_joint=sources.runtime.tempo_joint,
+        tempo_hysteresis_rad=sources.runtime.tempo_hysteresis_rad,
+        offset_limit_rad=offset_limit,
         velocity_reference=sources.runtime.velocity_reference,
         average_observations=norm.average_observations,
         label_range_hz=label_range,

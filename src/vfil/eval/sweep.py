@@ -163,7 +163,7 @@ def sweep_plot(points: Sequence[SweepPoint], path, height_cm: float, trained_hz=
         spans = ", ".join(f"{lo:g}–{hi:g}" for lo, hi in following_ranges(points, method))
         ax.set_title(
             f"{METHOD_TITLES.get(method, method)}\n{height_cm:g} cm board; within "
-            f"±{100 * SWEEP_BAND:g} % (green): {spans or 'nowhere'} Hz",
+            f"±{100 * SWEEP_BAND:g} % (green): {f'{spans} Hz' if spans else 'nowhere'}",
             fontsize=8,
         )
         ax.set_xlim(0, top)

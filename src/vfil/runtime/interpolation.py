@@ -33,6 +33,17 @@ leader (:mod:`vfil.runtime.latency`), never tuned on closed-loop success. With `
 the follower trails the model's own prediction of it along its velocity (an integrator over about
 P motion periods of normalized time; :func:`vfil.runtime.leaders.follower_lag_s`).
 
+Tempo servo (``tempo_gain``; VFIL only, 0 = off). The clock itself follows the stroke periods
+the follower achieves (:mod:`vfil.runtime.tempo`).
+
+Offset guard (``offset_guard`` K; 0 = off). After the interpolation and lead, the commanded θ is
+kept within K × the largest leader–follower offset of the demonstrations of the follower's
+measured θ, joint by joint (ω and τ stay the model's): a model that commands a pose inside the
+board, which no leader of the demonstrations did, presses the follower into it and stalls.
+
+Both are on by default in an evaluation (K = 1, gain 0.5; chosen at the training labels,
+docs/runtime.md); :class:`~vfil.runtime.leaders.ModelLeader` alone has neither unless asked.
+
 Label input (``label_input``). ``commanded`` (the paper): the model's label input is the
 commanded frequency f. ``clamped``: it is f clipped to the range of labels the model was trained
 on (0.4–0.8 Hz for the paper's data); the scheduler, the velocity scaling f0/f and the lead
@@ -45,6 +56,9 @@ import math
 from dataclasses import dataclass
 from typing import Literal
 
+from vfil.channels import N_JOINTS
+from vfil.runtime.tempo import DEFAULT_TEMPO_HYSTERESIS_RAD, DEFAULT_TEMPO_JOINT
+
 Interpolation = Literal["hold", "ramp", "predictive"]
 INTERPOLATIONS: tuple[str, ...] = ("hold", "ramp", "predictive")
 #: Chosen on training labels and trial seeds disjoint from the evaluation's (docs/runtime.md).
@@ -56,6 +70,11 @@ MEASURED = "measured"
 LabelInput = Literal["commanded", "clamped"]
 LABEL_INPUTS: tuple[str, ...] = ("commanded", "clamped")
 DEFAULT_LABEL_INPUT: LabelInput = "commanded"
+#: Chosen on training labels and trial seeds disjoint from the evaluation's (docs/runtime.md):
+#: the command's angles stay within the largest leader–follower offset of the demonstrations.
+DEFAULT_OFFSET_GUARD = 1.0
+#: VFIL's tempo servo gain, chosen likewise (0 = the paper's clock at f).
+DEFAULT_TEMPO_GAIN = 0.5
 
 
 @dataclass(frozen=True)
@@ -67,7 +86,9 @@ class RuntimeConfig:
     or a fixed lead in s (0 = none, negative delays the command). ``label_input`` is
     ``"commanded"`` or ``"clamped"`` (to the checkpoint's training labels). ``adapt_lead``
     (motion periods; 0 = off) starts from that lead and adjusts it during each trial by the
-    follower's lag behind the model's prediction of it.
+    follower's lag behind the model's prediction of it. ``tempo_gain`` (0 = off, else in
+    (0, 1]) runs VFIL's tempo servo on joint ``tempo_joint`` with a Schmitt band of
+    ``tempo_hysteresis_rad`` (rad); CFIL's clock is constant and ignores it.
     """
 
     interpolation: str = DEFAULT_INTERPOLATION
@@ -75,6 +96,13 @@ class RuntimeConfig:
     velocity_reference: str = DEFAULT_VELOCITY_REFERENCE
     label_input: str = DEFAULT_LABEL_INPUT
     adapt_lead: float = 0.0
+    tempo_gain: float = DEFAULT_TEMPO_GAIN
+    tempo_joint: int = DEFAULT_TEMPO_JOINT
+    tempo_hysteresis_rad: float = DEFAULT_TEMPO_HYSTERESIS_RAD
+    offset_guard: float = DEFAULT_OFFSET_GUARD
+    """0: off. k > 0: the commanded θ stays within k × the largest leader–follower offset of
+    the demonstrations, per joint, of the follower's measured θ (default 1: the offsets the
+    demonstrations had, no more)."""
 
     def __post_init__(self) -> None:
         if self.interpolation not in INTERPOLATIONS:
@@ -101,6 +129,37 @@ class RuntimeConfig:
                 f"RuntimeConfig.adapt_lead={self.adapt_lead!r}: expected 0 (off) or a number of "
                 "motion periods > 0"
             )
+        if not (_is_real(self.tempo_gain) and (self.tempo_gain == 0 or 0 < self.tempo_gain <= 1)):
+            raise ValueError(
+                f"RuntimeConfig.tempo_gain={self.tempo_gain!r}: expected 0 (off) or a gain in "
+                "(0, 1]"
+            )
+        if isinstance(self.tempo_joint, bool) or not isinstance(self.tempo_joint, int):
+            raise ValueError(
+                f"RuntimeConfig.tempo_joint={self.tempo_joint!r}: expected a joint index"
+            )
+        if not (0 <= self.tempo_joint < N_JOINTS):
+            raise ValueError(
+                f"RuntimeConfig.tempo_joint={self.tempo_joint!r}: expected 0..{N_JOINTS - 1}"
+            )
+        if not (
+            _is_real(self.tempo_hysteresis_rad)
+            and self.tempo_hysteresis_rad > 0
+            and math.isfinite(self.tempo_hysteresis_rad)
+        ):
+            raise ValueError(
+                f"RuntimeConfig.tempo_hysteresis_rad={self.tempo_hysteresis_rad!r}: expected a "
+                "band > 0 (rad)"
+            )
+        if not (
+            _is_real(self.offset_guard)
+            and self.offset_guard >= 0
+            and math.isfinite(self.offset_guard)
+        ):
+            raise ValueError(
+                f"RuntimeConfig.offset_guard={self.offset_guard!r}: expected 0 (off) or a "
+                "factor > 0"
+            )
         if isinstance(self.lead, str):
             if self.lead != MEASURED:
                 raise ValueError(
@@ -126,7 +185,16 @@ class RuntimeConfig:
             "velocity_reference": self.velocity_reference,
             "label_input": self.label_input,
             "adapt_lead": self.adapt_lead,
+            "tempo_gain": self.tempo_gain,
+            "tempo_joint": self.tempo_joint,
+            "tempo_hysteresis_rad": self.tempo_hysteresis_rad,
+            "offset_guard": self.offset_guard,
         }
+
+
+def _is_real(value: object) -> bool:
+    """A real number that is not a bool (bools are ints to Python)."""
+    return not isinstance(value, bool) and isinstance(value, (int, float))
 
 
 def parse_lead(text: str) -> float | str:

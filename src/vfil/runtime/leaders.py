@@ -43,9 +43,18 @@ from vfil.runtime.interpolation import (
     INTERPOLATIONS,
     VELOCITY_REFERENCES,
 )
+from vfil.runtime.kernels import offset_guard
 from vfil.runtime.model_process import ModelProcess, ModelProcessError
 from vfil.runtime.scheduler import ModelStepScheduler
-from vfil.timebase import BASE_FREQUENCY_HZ, CONTROL_PERIOD_S, MODEL_RATE_HZ, Method, check_method
+from vfil.runtime.tempo import DEFAULT_TEMPO_HYSTERESIS_RAD, DEFAULT_TEMPO_JOINT, TempoServo
+from vfil.timebase import (
+    BASE_FREQUENCY_HZ,
+    CONTROL_PERIOD_S,
+    MODEL_RATE_HZ,
+    Method,
+    check_method,
+    model_period_s,
+)
 
 
 class Policy(Protocol):
@@ -132,6 +141,16 @@ class ModelLeader:
     by how far the follower trails the model's own prediction of it along its velocity
     (:func:`follower_lag_s`), integrating the difference over about P motion periods of
     normalized time."""
+    tempo_gain: float = 0.0
+    """0: the clock runs at f (the paper). 0 < gain <= 1 (VFIL only): the tempo servo
+    (:mod:`vfil.runtime.tempo`) scales the rate of normalized time by each stroke period the
+    follower achieves on joint ``tempo_joint``."""
+    tempo_joint: int = DEFAULT_TEMPO_JOINT
+    tempo_hysteresis_rad: float = DEFAULT_TEMPO_HYSTERESIS_RAD
+    offset_limit_rad: np.ndarray | None = None
+    """None: the command is the model's. A (7,) bound (rad): the commanded θ is kept within it
+    of the follower's measured θ, joint by joint (the leader–follower offsets the
+    demonstrations had, scaled; :func:`vfil.eval.protocol.demonstrated_offset_rad`)."""
     model_step_control_steps: list[int] = field(default_factory=list, init=False)
     late_model_steps: int = field(default=0, init=False)
     deferred_model_steps: int = field(default=0, init=False)
@@ -179,6 +198,32 @@ class ModelLeader:
             )
             self.velocity_to_model = 1.0
         self.velocity_from_model = 1.0 / self.velocity_to_model
+        self._tempo: TempoServo | None = None
+        self._clock_gain = 1.0
+        if self.tempo_gain:
+            if self.method != "vfil":
+                raise ValueError(
+                    "tempo_gain: the tempo servo scales VFIL's normalized time; CFIL's model "
+                    "rate is constant by definition"
+                )
+            if not 0 <= self.tempo_joint < N_JOINTS:
+                raise ValueError(f"tempo_joint={self.tempo_joint!r}: expected 0..{N_JOINTS - 1}")
+            self._tempo = TempoServo(
+                self.f_label_hz,
+                self.tempo_gain,
+                self.control_period_s,
+                hysteresis_rad=self.tempo_hysteresis_rad,
+            )
+        self._offset_limit: np.ndarray | None = None
+        if self.offset_limit_rad is not None:
+            limit = np.array(self.offset_limit_rad, dtype=float)
+            if limit.shape != (N_JOINTS,) or not (np.isfinite(limit).all() and (limit > 0).all()):
+                raise ValueError(
+                    f"offset_limit_rad={self.offset_limit_rad!r}: expected {N_JOINTS} finite "
+                    "bounds > 0 (rad)"
+                )
+            self._offset_limit = limit
+        self.guarded_steps = 0
         self._input = np.empty(INPUT_SIZE)
         self._executor: ThreadPoolExecutor | None = None
         self._process: ModelProcess | None = None
@@ -196,6 +241,8 @@ class ModelLeader:
         self._ramp_mode = self.interpolation == "ramp"
         self._slope = self.velocity_reference == "slope"
         self._command = JointState(self._out[THETA], self._out[OMEGA], self._out[TAU])
+        self._guarded_theta = np.zeros(N_JOINTS)
+        self._guarded = JointState(self._guarded_theta, self._out[OMEGA], self._out[TAU])
         self._target = np.zeros(n)  # the segment's end: P (ramp) or E (predictive)
         self._prediction = np.zeros(n)  # P_{j-1} (predictive)
         self._begin = 0
@@ -231,10 +278,16 @@ class ModelLeader:
             self._process.reset()
         else:
             self.policy.reset()
-        self.scheduler.reset()
+        self.scheduler.reset()  # back to T_m at f
+        if self._tempo is not None:
+            self._tempo.reset()
+            self._clock_gain = 1.0
+            self.velocity_to_model = self.base_frequency_hz / self.f_label_hz
+            self.velocity_from_model = 1.0 / self.velocity_to_model
         self.model_step_control_steps = []
         self.late_model_steps = 0
         self.deferred_model_steps = 0
+        self.guarded_steps = 0
         self._pending = None
         self._current = _hold(follower)
         self._last_output = None
@@ -367,10 +420,23 @@ class ModelLeader:
             "n": self._errors,
         }
 
+    def _set_clock_gain(self, g: float) -> None:
+        """Normalized time runs g times as fast: T_m = f0/(f g F), ω scaled by f g / f0."""
+        self._clock_gain = g
+        f = self.f_label_hz * g
+        self.scheduler.retime(model_period_s(f, self.base_frequency_hz, self.model_rate_hz))
+        self.velocity_to_model = self.base_frequency_hz / f
+        self.velocity_from_model = f / self.base_frequency_hz
+
     def diagnostics(self) -> dict[str, object]:
         """What the runtime did in this trial: delivery settings and the model's follower error
-        (with ``adapt_lead``, the lead it started from, ended at and averaged over the trial)."""
-        adapted = {}
+        (with ``adapt_lead``, the lead it started from, ended at and averaged over the trial;
+        with the tempo servo, its clock gain)."""
+        adapted: dict[str, object] = {}
+        if self._tempo is not None:
+            adapted["tempo"] = self._tempo.diagnostics()
+        if self._offset_limit is not None:
+            adapted["guarded_steps"] = self.guarded_steps
         if self.adapt_lead:
             n = self._lead_updates
             adapted = {
@@ -418,14 +484,34 @@ class ModelLeader:
         """The follower's reference at this control step (see :mod:`vfil.runtime.interpolation`).
 
         ``hold`` returns a state that stays valid; ``ramp`` and ``predictive`` return views of
-        one buffer, valid until the next call (copy what you keep).
+        one buffer, valid until the next call (copy what you keep). With ``offset_limit_rad``
+        θ is kept within the bound of the follower's θ, in a buffer of its own that is valid
+        until the next call in every mode.
         """
+        command = self._deliver(control_step, follower)
+        limit = self._offset_limit
+        if limit is None:
+            return command
+        theta = self._guarded_theta
+        if offset_guard(command.theta, follower.theta, limit, theta):
+            self.guarded_steps += 1
+        if command is self._command:  # ramp, predictive: ω and τ are views of the buffer
+            return self._guarded
+        return JointState(theta, command.omega, command.tau)  # hold: the held state's own
+
+    def _deliver(self, control_step: int, follower: JointState) -> JointState:
+        """The model's command at this control step, before the offset guard."""
         if self.average_observations:
             observed = self._observed
             np.add(observed[:N_JOINTS], follower.omega, out=observed[:N_JOINTS])
             np.add(observed[N_JOINTS:], follower.tau, out=observed[N_JOINTS:])
             self._observed_count += 1
+        tempo = self._tempo
+        if tempo is not None:
+            tempo.observe(control_step, float(follower.theta[self.tempo_joint]))
         event = self.scheduler.tick_event()
+        if tempo is not None and event is not None and tempo.g != self._clock_gain:
+            self._set_clock_gain(tempo.g)  # from this model step on, before it is scheduled
         if event is None and control_step != self._collect_at and not self._hold_mode:
             # Between model steps: one step further along the segment (exact at its ends,
             # where the slow path below sets the command from the segment's start).

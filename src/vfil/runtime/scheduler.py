@@ -25,6 +25,10 @@ Conventions
   the clock is an integer count of control steps, so there is no floating-point drift at all (the
   next firing step is ``ceil(m * p / q)`` in integer arithmetic).
 
+* **Retimed by the tempo servo.**  :meth:`ModelStepScheduler.retime` changes ``T_m`` from the
+  latest model step on (VFIL's tempo servo, :mod:`vfil.runtime.tempo`); the schedule continues
+  from that step's ideal time.  Without a retime nothing here differs from a constant ``T_m``.
+
 Where the paper's formula drifts
 --------------------------------
 With ``r = T_m / ts`` the paper's update makes each period ``a_{j+1} = ceil(2 r - a_j)`` control
@@ -144,7 +148,10 @@ class ModelStepScheduler(_SchedulerCounters):
     """Drift-free Algorithm 2 scheduler: tick() once per control step, True when the model steps."""
 
     __slots__ = (
+        "_anchor_m",
+        "_anchor_n",
         "_control_period_s",
+        "_initial",
         "_model_period_s",
         "_next_tick",
         "_offset",
@@ -171,15 +178,27 @@ class ModelStepScheduler(_SchedulerCounters):
                 f"model_period_s ({float(model_period_s)!r} s) must be >= control_period_s "
                 f"({ts!r} s): the model can step at most once per control step"
             )
-        self._ratio = ratio
-        self._p = ratio.numerator
-        self._q = ratio.denominator
         self._control_period_s = ts
-        self._model_period_s = float(ratio) * ts
+        self._initial = ratio
+        self._set_ratio(ratio)
+        # Step m (offset included) is due at control step ceil((anchor_n + (m - anchor_m) p) / q):
+        # ceil(m p / q) until a retime moves the anchor to the step it follows.
+        self._anchor_m = 0
+        self._anchor_n = 0
         self._offset = 0 if step_at_start else 1
         self._tick = 0
         self._steps = 0
         self._next_tick = self.control_step_of(0)
+
+    def _set_ratio(self, ratio: Fraction) -> None:
+        self._ratio = ratio
+        self._p = ratio.numerator
+        self._q = ratio.denominator
+        self._model_period_s = float(ratio) * self._control_period_s
+
+    def _due(self, m: int) -> int:
+        """Control step at which step m (offset included) is due: the ceiling of its ideal time."""
+        return -((-(self._anchor_n + (m - self._anchor_m) * self._p)) // self._q)
 
     @classmethod
     def vfil(
@@ -215,8 +234,7 @@ class ModelStepScheduler(_SchedulerCounters):
             return False
         m = self._steps + 1
         self._steps = m
-        m += self._offset
-        self._next_tick = -((-m * self._p) // self._q)
+        self._next_tick = self._due(m + self._offset)
         return True
 
     def tick_event(self) -> ModelStepEvent | None:
@@ -225,42 +243,88 @@ class ModelStepScheduler(_SchedulerCounters):
         if not self.tick():
             return None
         j = self._steps - 1
+        # (+ 0.0 before any retime: the same float as (j + offset) · T_m)
+        anchor_s = self._anchor_n / self._q * self._control_period_s
+        ideal_s = (j + self._offset - self._anchor_m) * self._model_period_s + anchor_s
         return ModelStepEvent(
             index=j,
             control_step=k,
             time_s=k * self._control_period_s,
-            ideal_time_s=(j + self._offset) * self._model_period_s,
+            ideal_time_s=ideal_s,
             apply_index=j - 1 if j > 0 else None,
         )
 
     def reset(self) -> None:
-        """Return to the start of a trial (no control or model steps taken)."""
+        """Return to the start of a trial (no control or model steps taken, the first period)."""
+        self._set_ratio(self._initial)
+        self._anchor_m = 0
+        self._anchor_n = 0
         self._tick = 0
         self._steps = 0
         self._next_tick = self.control_step_of(0)
 
+    def retime(self, model_period_s: Period) -> None:
+        """Change T_m from the latest model step on: the next step is due T_m (s) after its
+        ideal time, and so on (the tempo servo's clock, :mod:`vfil.runtime.tempo`).
+
+        The new ratio T_m/ts is rounded to a denominator of at most 10 000 and the latest step's
+        ideal time to that denominator (less than 1e-4 control periods): the clock stays exact
+        integer arithmetic between retimes. Afterwards :meth:`control_step_of`,
+        :meth:`fires_at` and :meth:`schedule` describe the schedule from the latest step on.
+        """
+        check_positive_finite("model_period_s", model_period_s)
+        ratio = _exact_ratio(model_period_s, self._control_period_s).limit_denominator(
+            _SNAP_MAX_DENOMINATOR
+        )
+        if ratio < 1:
+            raise ValueError(
+                f"model_period_s ({float(model_period_s)!r} s) must be >= control_period_s "
+                f"({self._control_period_s!r} s): the model can step at most once per control step"
+            )
+        if ratio == self._ratio:
+            return
+        if self._steps == 0:  # nothing fired yet: the whole schedule takes the new period
+            self._set_ratio(ratio)
+            self._next_tick = self.control_step_of(0)
+            return
+        m = self._steps - 1 + self._offset  # the latest step, whose ideal time anchors the rest
+        ideal = Fraction(self._anchor_n + (m - self._anchor_m) * self._p, self._q)
+        self._set_ratio(ratio)
+        self._anchor_m = m
+        self._anchor_n = round(ideal * self._q)
+        self._next_tick = self._due(m + 1)
+
     def control_step_of(self, index: int) -> int:
-        """Control step (0-based) at which model step ``index`` fires: ceil((index + offset) r)."""
+        """Control step (0-based) at which model step ``index`` fires: ceil((index + offset) r)
+        (after a :meth:`retime`, for the steps from the latest retime on)."""
         if index < 0:
             raise ValueError(f"model step index must be >= 0, got {index}")
         m = int(index) + self._offset
-        return -((-m * self._p) // self._q)
+        if m < self._anchor_m:
+            raise ValueError(
+                f"model step {index} came before the latest retime (step "
+                f"{self._anchor_m - self._offset}): its control step is no longer kept"
+            )
+        return self._due(m)
 
     def fires_at(self, control_step: int) -> bool:
         """Whether a model step fires at control step ``control_step`` (0-based); does not tick."""
         if control_step < 0:
             return False
-        m = (int(control_step) * self._q) // self._p  # largest m with m * r <= control_step
-        return m >= self._offset and -((-m * self._p) // self._q) == control_step
+        # largest m with ideal(m) <= control_step
+        m = self._anchor_m + (int(control_step) * self._q - self._anchor_n) // self._p
+        return m >= max(self._offset, self._anchor_m) and self._due(m) == control_step
 
     def schedule(self, n_control_steps: int) -> np.ndarray:
-        """Control steps at which the model fires among the first n control steps."""
+        """Control steps at which the model fires among the first n control steps (after a
+        :meth:`retime`, those from the latest retime on)."""
         if n_control_steps < 0:
             raise ValueError(f"n_control_steps must be >= 0, got {n_control_steps}")
-        p, q, o = self._p, self._q, self._offset
-        # ceil(m p / q) <= n - 1  <=>  m p <= (n - 1) q  <=>  m <= floor((n - 1) q / p)
-        m_max = ((n_control_steps - 1) * q) // p if n_control_steps > 0 else o - 1
-        ticks = [-((-m * p) // q) for m in range(o, m_max + 1)]
+        p, q, a, n0 = self._p, self._q, self._anchor_m, self._anchor_n
+        first = max(self._offset, a)
+        # ideal(m) <= n - 1  <=>  n0 + (m - a) p <= (n - 1) q
+        m_max = a + ((n_control_steps - 1) * q - n0) // p if n_control_steps > 0 else first - 1
+        ticks = [self._due(m) for m in range(first, m_max + 1)]
         return np.asarray(ticks, dtype=np.int64)
 
     @property
@@ -289,8 +353,9 @@ class ModelStepScheduler(_SchedulerCounters):
         if self._steps == 0:
             return 0.0
         m = self._steps - 1 + self._offset
-        k = -((-m * self._p) // self._q)
-        return float(Fraction(k * self._q - m * self._p, self._q)) * self._control_period_s
+        k = self._due(m)
+        ideal = self._anchor_n + (m - self._anchor_m) * self._p
+        return float(Fraction(k * self._q - ideal, self._q)) * self._control_period_s
 
     @property
     def time_since_step_s(self) -> float:

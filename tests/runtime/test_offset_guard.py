@@ -1,0 +1,84 @@
+"""The offset guard: the command's angles kept within a bound of the follower's, per joint."""
+
+import numpy as np
+import pytest
+
+from vfil.control.joint import JointState
+from vfil.data.dataset import load_dataset
+from vfil.eval.protocol import demonstrated_offset_rad
+from vfil.runtime.leaders import ModelLeader
+
+
+class Pushing:
+    """A model whose leader θ is always 0.2 rad beyond the follower it was given."""
+
+    def reset(self) -> None:
+        pass
+
+    def step(self, x: np.ndarray) -> np.ndarray:
+        y = np.zeros(42)
+        y[21:28] = x[0:7] + 0.2
+        y[28:35] = 0.1
+        y[35:42] = 0.5
+        return y
+
+
+def still(k: int) -> JointState:
+    """A follower at rest, its joints at different angles."""
+    return JointState(np.linspace(-0.3, 0.3, 7), np.zeros(7), np.zeros(7))
+
+
+@pytest.mark.parametrize("interpolation", ["hold", "ramp", "predictive"])
+def test_the_command_stays_within_the_bound_of_the_follower(interpolation: str) -> None:
+    limit = np.linspace(0.01, 0.07, 7)
+    free = ModelLeader(Pushing(), "vfil", 0.6, interpolation=interpolation)
+    guarded = ModelLeader(
+        Pushing(), "vfil", 0.6, interpolation=interpolation, offset_limit_rad=limit
+    )
+    free.start(still(0))
+    guarded.start(still(0))
+    for k in range(400):
+        a = free.command(k, still(k))
+        theta, omega, tau = a.theta.copy(), a.omega.copy(), a.tau.copy()
+        b = guarded.command(k, still(k))
+        expected = still(k).theta + np.clip(theta - still(k).theta, -limit, limit)
+        np.testing.assert_array_equal(b.theta, expected)
+        np.testing.assert_array_equal(b.omega, omega)  # velocity and torque as the model's
+        np.testing.assert_array_equal(b.tau, tau)
+    # the model pushes 0.2 rad ahead from its first output on: guarded from then to the end
+    first = free.model_step_control_steps[1]
+    assert guarded.guarded_steps >= 400 - first - 20
+    assert guarded.diagnostics()["guarded_steps"] == guarded.guarded_steps
+    assert "guarded_steps" not in free.diagnostics()
+    guarded.start(still(0))
+    assert guarded.guarded_steps == 0
+
+
+def test_a_bad_bound_is_refused() -> None:
+    for bad in (np.zeros(7), np.full(6, 0.1), np.array([0.1] * 6 + [np.nan])):
+        with pytest.raises(ValueError, match="offset_limit_rad"):
+            ModelLeader(Pushing(), "vfil", 0.6, offset_limit_rad=bad)
+
+
+def test_the_demonstrated_offset_is_the_largest_leader_follower_gap(one_demo_dataset) -> None:
+    demos = one_demo_dataset(4.0, 11)
+    (episode,) = load_dataset(demos)
+    gap = np.abs(np.asarray(episode.leader_theta) - np.asarray(episode.follower_theta))
+    offset = demonstrated_offset_rad(demos)
+    np.testing.assert_array_equal(offset, gap.max(axis=0))
+    assert (offset > 0).all() and (offset < 0.1).all()  # a leader a few mrad ahead, not more
+
+
+def test_the_compiled_guard_gives_the_numpy_bits() -> None:
+    from vfil.runtime.kernels import _offset_guard, offset_guard_numpy
+
+    rng = np.random.default_rng(3)
+    limit = rng.uniform(0.001, 0.02, 7)
+    for scale in (0.001, 0.01, 0.1):
+        command, follower = rng.normal(size=7), rng.normal(size=7)
+        command = follower + rng.normal(scale=scale, size=7)
+        a, b = np.empty(7), np.empty(7)
+        clipped = offset_guard_numpy(command, follower, limit, a)
+        assert _offset_guard(command, follower, limit, b) == clipped
+        np.testing.assert_array_equal(a, b)
+        assert clipped == bool((np.abs(command - follower) > limit).any())
