@@ -677,15 +677,19 @@ def _add_ray_option(parser: argparse.ArgumentParser) -> None:
 
 
 def _add_runtime_options(parser: argparse.ArgumentParser) -> None:
-    """--interpolation, --lead and --velocity-reference: how the runtime delivers the model."""
+    """--interpolation, --lead, --velocity-reference, --label-input, --adapt-lead, the tempo
+    servo's and the offset guard's options: how the runtime delivers the model."""
     from vfil.runtime.interpolation import (
         DEFAULT_INTERPOLATION,
         DEFAULT_LABEL_INPUT,
+        DEFAULT_OFFSET_GUARD,
+        DEFAULT_TEMPO_GAIN,
         DEFAULT_VELOCITY_REFERENCE,
         INTERPOLATIONS,
         LABEL_INPUTS,
         VELOCITY_REFERENCES,
     )
+    from vfil.runtime.tempo import DEFAULT_TEMPO_HYSTERESIS_RAD, DEFAULT_TEMPO_JOINT
 
     parser.add_argument(
         "--interpolation",
@@ -732,37 +736,41 @@ def _add_runtime_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--tempo-servo",
         type=float,
-        default=0.5,
+        default=DEFAULT_TEMPO_GAIN,
         metavar="GAIN",
         help="GAIN in (0, 1]: the runtime times each stroke period the follower achieves "
         "(turning points of --tempo-joint) and corrects the rate of VFIL's normalized time by "
         "GAIN x its log error, so that the motion keeps the commanded tempo (VFIL only; each "
-        "trial's clock gain is in results.json); default 0.5 (chosen at the training labels, "
+        f"trial's clock gain is in results.json); default {DEFAULT_TEMPO_GAIN:g} (chosen at the "
+        "training labels, "
         "docs/runtime.md); 0: the paper's clock at the commanded f",
     )
     parser.add_argument(
         "--tempo-joint",
         type=int,
-        default=0,
+        default=DEFAULT_TEMPO_JOINT,
         metavar="J",
-        help="joint (0-6) the tempo servo times; default 0, the base yaw that sweeps the stroke",
+        help=f"joint (0-6) the tempo servo times; default {DEFAULT_TEMPO_JOINT}, the base yaw "
+        "that sweeps the stroke",
     )
     parser.add_argument(
         "--tempo-hysteresis",
         type=float,
-        default=0.1,
+        default=DEFAULT_TEMPO_HYSTERESIS_RAD,
         metavar="RAD",
-        help="the tempo servo's turning-point band (rad, default 0.1: 40 %% of the wiping "
-        "stroke's peak-to-peak on the base yaw, above the swings of the approach)",
+        help="the tempo servo's turning-point band (rad, default "
+        f"{DEFAULT_TEMPO_HYSTERESIS_RAD:g}: 40 %% of the wiping stroke's peak-to-peak on the "
+        "base yaw, above the swings of the approach)",
     )
     parser.add_argument(
         "--offset-guard",
         type=float,
-        default=1.0,
+        default=DEFAULT_OFFSET_GUARD,
         metavar="K",
         help="keep the commanded angles within K x the largest leader-follower offset of the "
         "demonstrations (per joint, from --data: give the data the model was trained on) of "
-        "the follower's measured angles; default 1 (the offsets the demonstrations had, no "
+        f"the follower's measured angles; default {DEFAULT_OFFSET_GUARD:g} (the offsets the "
+        "demonstrations had, no "
         "more; chosen at the training labels, docs/runtime.md); 0: the model's command as it is",
     )
 

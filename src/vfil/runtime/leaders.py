@@ -198,6 +198,8 @@ class ModelLeader:
             )
             self.velocity_to_model = 1.0
         self.velocity_from_model = 1.0 / self.velocity_to_model
+        # what a trial starts from; the tempo servo moves the scaling with its clock
+        self._label_scaling = (self.velocity_to_model, self.velocity_from_model)
         self._tempo: TempoServo | None = None
         self._clock_gain = 1.0
         if self.tempo_gain:
@@ -282,8 +284,7 @@ class ModelLeader:
         if self._tempo is not None:
             self._tempo.reset()
             self._clock_gain = 1.0
-            self.velocity_to_model = self.base_frequency_hz / self.f_label_hz
-            self.velocity_from_model = 1.0 / self.velocity_to_model
+            self.velocity_to_model, self.velocity_from_model = self._label_scaling
         self.model_step_control_steps = []
         self.late_model_steps = 0
         self.deferred_model_steps = 0

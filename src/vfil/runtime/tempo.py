@@ -86,8 +86,7 @@ class TempoServo:
         self._direction = 0  # +1 rising (tracking a max), -1 falling (tracking a min), 0 unknown
         self._high = math.nan
         self._low = math.nan
-        self._last_max = -1  # control step of the latest firing of each kind
-        self._last_min = -1
+        self._last = [-1, -1]  # control step of the latest firing after a min, after a max
 
     def observe(self, control_step: int, angle_rad: float) -> None:
         """One control step's joint angle (rad); updates g when a stroke period completes."""
@@ -121,11 +120,8 @@ class TempoServo:
                 self._high = angle_rad
 
     def _turn(self, step: int, is_max: bool) -> None:
-        previous = self._last_max if is_max else self._last_min
-        if is_max:
-            self._last_max = step
-        else:
-            self._last_min = step
+        previous = self._last[is_max]
+        self._last[is_max] = step
         if previous < 0:
             return
         period_s = (step - previous) * self.control_period_s
