@@ -1,13 +1,17 @@
 """Pooled probe figures of runtime variants (scripts/runtime_probe.sh's layout), one row each.
 
 usage: python scripts/probe_pool.py OUT VARIANT [VARIANT ...]
-VFIL pools OUT/train_V, OUT/lo_V and OUT/hi_V (18 + 10 + 10 trials), CFIL OUT/train_V_cfil
-(18) where it exists. Prints a markdown table: successes with their 95 % Wilson interval, on
-tempo (±10 %), successes within ±5 % and ±3 % of the label, and the mean and worst |error| of
-the achieved frequency of the successful trials.
+VFIL pools OUT/train_V, OUT/lo_V and OUT/hi_V (18 + 10 + 10 trials), CFIL those of
+OUT/train_V_cfil, OUT/lo_V_cfil and OUT/hi_V_cfil that exist. For the layout of
+scripts/speed_edge_probe.sh (OUT/up_s<seed>_V, OUT/down_s<seed>_V) VFIL's rows are twice the
+speed ("up"), half ("down") and both, pooled over the seeds.
+Prints a markdown table: successes with their 95 % Wilson interval, on tempo (±10 %),
+successes within ±5 % and ±3 % of the label, and the mean and worst |error| of the achieved
+frequency of the successful trials.
 """
 
 import json
+import re
 import sys
 from pathlib import Path
 
@@ -39,12 +43,25 @@ def main() -> None:
     )
     print("|---|---|---|---|---|---|---|")
     for name in sys.argv[2:]:
+        sides = {
+            side: sorted(
+                d
+                for d in out.glob(f"{side}_s*_{name}")
+                if re.fullmatch(rf"{side}_s\d+_{re.escape(name)}", d.name)
+            )
+            for side in ("up", "down")
+        }
+        for side, dirs in (*sides.items(), ("both", sides["up"] + sides["down"])):
+            dirs = [d for d in dirs if (d / "results.json").exists()]
+            if dirs:
+                print(row(f"{name} ({side})", "VFIL", dirs))
         vfil = [out / f"{part}_{name}" for part in ("train", "lo", "hi")]
         if all((d / "results.json").exists() for d in vfil):
             print(row(name, "VFIL", vfil))
-        cfil = out / f"train_{name}_cfil"
-        if (cfil / "results.json").exists():
-            print(row(name, "CFIL", [cfil]))
+        cfil = [out / f"{part}_{name}_cfil" for part in ("train", "lo", "hi")]
+        cfil = [d for d in cfil if (d / "results.json").exists()]
+        if cfil:
+            print(row(name, "CFIL", cfil))
 
 
 if __name__ == "__main__":

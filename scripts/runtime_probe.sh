@@ -7,7 +7,8 @@
 #            (EDGE/vfil_lo: 0.4 + 0.6 Hz, at 0.8 Hz; EDGE/vfil_hi: 0.6 + 0.8 Hz, at 0.4 Hz;
 #            trained as scripts/label_edge.sh does, on EDGE/demos_lo and EDGE/demos_hi, which
 #            are then their --data: what a bound read from the data sees is the model's own
-#            training data), 15 and 10 cm, 5 trials.
+#            training data), 15 and 10 cm, EDGE_TRIALS trials (default 5). CFIL's edges too
+#            where EDGE/cfil_lo and EDGE/cfil_hi exist (scripts/label_edge.sh cfil).
 # PLAN=protocol instead runs the paper's protocol (0.2/0.6/1.0/1.4 Hz, 5 trials, seed 0) on the
 # run's models: an ablation after the choice, never a basis for it.
 # usage: RUN=DIR [EDGE=DIR] OUT=DIR [PLAN=probe|protocol] [METHODS="vfil cfil"] \
@@ -41,11 +42,11 @@ for method in ${METHODS:-vfil}; do
         continue
     fi
     evaluate "$out/train_$tag" "$method" "$ckpt" "$run/demos" --labels 0.4,0.6,0.8 --trials 3 --seed 1000 "$@"
-    if [ -n "$edge" ] && [ "$method" = vfil ]; then
-        evaluate "$out/lo_$tag" vfil "$edge/vfil_lo" "$edge/demos_lo" --labels 0.8 --trials 5 \
-            --seed 1000 "$@"
-        evaluate "$out/hi_$tag" vfil "$edge/vfil_hi" "$edge/demos_hi" --labels 0.4 --trials 5 \
-            --seed 1000 "$@"
+    if [ -n "$edge" ] && [ -d "$edge/${method}_lo" ]; then
+        evaluate "$out/lo_$tag" "$method" "$edge/${method}_lo" "$edge/demos_lo" --labels 0.8 \
+            --trials "${EDGE_TRIALS:-5}" --seed 1000 "$@"
+        evaluate "$out/hi_$tag" "$method" "$edge/${method}_hi" "$edge/demos_hi" --labels 0.4 \
+            --trials "${EDGE_TRIALS:-5}" --seed 1000 "$@"
     fi
 done
 echo "done: $out"

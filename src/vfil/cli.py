@@ -680,16 +680,22 @@ def _add_runtime_options(parser: argparse.ArgumentParser) -> None:
     """--interpolation, --lead, --velocity-reference, --label-input, --adapt-lead, the tempo
     servo's and the offset guard's options: how the runtime delivers the model."""
     from vfil.runtime.interpolation import (
+        DEFAULT_GUARD_SCALING,
         DEFAULT_INTERPOLATION,
         DEFAULT_LABEL_INPUT,
         DEFAULT_OFFSET_GUARD,
         DEFAULT_TEMPO_GAIN,
         DEFAULT_VELOCITY_REFERENCE,
+        GUARD_SCALINGS,
         INTERPOLATIONS,
         LABEL_INPUTS,
         VELOCITY_REFERENCES,
     )
-    from vfil.runtime.tempo import DEFAULT_TEMPO_HYSTERESIS_RAD, DEFAULT_TEMPO_JOINT
+    from vfil.runtime.tempo import (
+        DEFAULT_TEMPO_HYSTERESIS_RAD,
+        DEFAULT_TEMPO_JOINT,
+        DEFAULT_TEMPO_LIMIT,
+    )
 
     parser.add_argument(
         "--interpolation",
@@ -763,6 +769,14 @@ def _add_runtime_options(parser: argparse.ArgumentParser) -> None:
         "base yaw, above the swings of the approach)",
     )
     parser.add_argument(
+        "--tempo-limit",
+        type=float,
+        default=DEFAULT_TEMPO_LIMIT,
+        metavar="G",
+        help="the tempo servo's clock gain stays within [1/G, G] (G > 1; default "
+        f"{DEFAULT_TEMPO_LIMIT:g}: the model runs at most 25 %% off its normalized time)",
+    )
+    parser.add_argument(
         "--offset-guard",
         type=float,
         default=DEFAULT_OFFSET_GUARD,
@@ -772,6 +786,14 @@ def _add_runtime_options(parser: argparse.ArgumentParser) -> None:
         f"the follower's measured angles; default {DEFAULT_OFFSET_GUARD:g} (the offsets the "
         "demonstrations had, no "
         "more; chosen at the training labels, docs/runtime.md); 0: the model's command as it is",
+    )
+    parser.add_argument(
+        "--guard-scaling",
+        default=DEFAULT_GUARD_SCALING,
+        choices=GUARD_SCALINGS,
+        help="fixed: the guard's bound is the same at every label; speed: VFIL's bound grows "
+        "x max(1, f / the fastest demonstration's label), as its motion runs that much faster "
+        f"than any demonstration (default {DEFAULT_GUARD_SCALING})",
     )
 
 
@@ -788,7 +810,9 @@ def _runtime_from_args(args: argparse.Namespace):  # -> RuntimeConfig
         tempo_gain=args.tempo_servo,
         tempo_joint=args.tempo_joint,
         tempo_hysteresis_rad=args.tempo_hysteresis,
+        tempo_limit=args.tempo_limit,
         offset_guard=args.offset_guard,
+        guard_scaling=args.guard_scaling,
     )
 
 

@@ -476,10 +476,17 @@ def _runtime_line(settings: Path) -> str:
     periods = runtime.get("adapt_lead")
     adapted = f" adapted in each trial over {periods:g} periods" if periods else ""
     gain, joint = runtime.get("tempo_gain"), runtime.get("tempo_joint")
-    tempo = f", VFIL's tempo servo at gain {gain:g} on joint {joint}" if gain else ""
+    limit = runtime.get("tempo_limit")
+    within = f" within [1/{limit:g}, {limit:g}]" if limit else ""
+    tempo = f", VFIL's tempo servo at gain {gain:g} on joint {joint}{within}" if gain else ""
     guard = runtime.get("offset_guard")
+    scaled = (
+        ", VFIL's scaled by its speed beyond the fastest demonstration"
+        if runtime.get("guard_scaling") == "speed"
+        else ""
+    )
     bound = (
-        f", offset guard {guard:g} x the demonstrated leader-follower offsets"
+        f", offset guard {guard:g} x the demonstrated leader-follower offsets{scaled}"
         if guard
         else ", no offset guard"
     )

@@ -12,7 +12,7 @@ import torch
 sys.path.insert(0, str(Path(__file__).parents[1] / "train"))  # the training tests' helpers
 from train_testing import SMALL_GRID, smoke_config, write_dataset
 
-from vfil.eval.protocol import Sources, demonstrated_offset_rad, make_leader
+from vfil.eval.protocol import Sources, demonstrated_offset_rad, guard_speed_factor, make_leader
 from vfil.eval.trial import TrialSpec
 from vfil.runtime.interpolation import DEFAULT_OFFSET_GUARD, DEFAULT_TEMPO_GAIN, RuntimeConfig
 from vfil.train import train
@@ -30,7 +30,9 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, Path
     return data, out
 
 
-def _leader(runs, method: str, runtime: RuntimeConfig, dataset: bool = True):
+def _leader(
+    runs, method: str, runtime: RuntimeConfig, dataset: bool = True, f_label_hz: float = 1.4
+):
     data, checkpoints = runs
     sources = Sources(
         vfil_checkpoint=checkpoints["vfil"],
@@ -38,7 +40,7 @@ def _leader(runs, method: str, runtime: RuntimeConfig, dataset: bool = True):
         dataset=data if dataset else None,
         runtime=runtime,
     )
-    return make_leader(TrialSpec(method, 0.10, 1.4, 0, 7), sources, 0.002)
+    return make_leader(TrialSpec(method, 0.10, f_label_hz, 0, 7), sources, 0.002)
 
 
 def test_the_defaults_guard_both_methods_and_time_vfil_alone(runs) -> None:
@@ -62,3 +64,29 @@ def test_off_is_the_previous_runtime_and_a_guard_needs_the_data(runs) -> None:
         assert leader.offset_limit_rad is None and leader.tempo_gain == 0.0
     with pytest.raises(ValueError, match="give --data"):
         _leader(runs, "vfil", RuntimeConfig(lead=0.0), dataset=False)
+
+
+def test_speed_scaling_widens_vfils_bound_beyond_the_fastest_demonstration_only(runs) -> None:
+    data = runs[0]  # labels 0.4, 0.6 and 0.8 Hz
+    assert guard_speed_factor(1.4, data) == pytest.approx(1.75)
+    assert guard_speed_factor(0.8, data) == guard_speed_factor(0.2, data) == 1.0
+    bound = demonstrated_offset_rad(data)
+    speed = RuntimeConfig(lead=0.0, guard_scaling="speed", offset_guard=2.0)
+    np.testing.assert_allclose(_leader(runs, "vfil", speed).offset_limit_rad, 3.5 * bound)
+    for f in (0.2, 0.6, 0.8):  # at and below the demonstrated speeds: the fixed bound
+        leader = _leader(runs, "vfil", speed, f_label_hz=f)
+        np.testing.assert_array_equal(leader.offset_limit_rad, 2.0 * bound)
+    # CFIL's motion keeps the demonstrations' speed whatever its label: its bound stays
+    np.testing.assert_array_equal(_leader(runs, "cfil", speed).offset_limit_rad, 2.0 * bound)
+
+
+def test_the_tempo_limit_reaches_the_servo_and_bad_settings_are_refused(runs) -> None:
+    leader = _leader(runs, "vfil", RuntimeConfig(lead=0.0, tempo_limit=1.6))
+    assert leader.tempo_limit == 1.6 and leader._tempo.limit == 1.6
+    assert RuntimeConfig().to_dict()["tempo_limit"] == 1.25
+    assert RuntimeConfig().to_dict()["guard_scaling"] == "fixed"
+    for bad in (1.0, 0.5, float("inf"), True):
+        with pytest.raises(ValueError, match="tempo_limit"):
+            RuntimeConfig(tempo_limit=bad)
+    with pytest.raises(ValueError, match="guard_scaling"):
+        RuntimeConfig(guard_scaling="label")

@@ -155,22 +155,37 @@ def _measure_lead(
 
 
 _POLICIES: dict[str, tuple[StepPolicy | EnsemblePolicy, Checkpoint]] = {}
-_OFFSETS: dict[str, np.ndarray] = {}
+_DEMONSTRATED: dict[str, tuple[np.ndarray, float]] = {}
+
+
+def _demonstrated(dataset: Path) -> tuple[np.ndarray, float]:
+    """The largest |θ_leader − θ_follower| (rad) per joint over every demonstration of
+    ``dataset`` and the fastest demonstration's label (Hz), read in one pass (cached per
+    process)."""
+    key = str(dataset)
+    if key not in _DEMONSTRATED:
+        largest = np.zeros(N_JOINTS)
+        fastest = 0.0
+        for episode in iter_dataset(dataset):
+            offset = np.abs(np.asarray(episode.leader_theta) - np.asarray(episode.follower_theta))
+            np.maximum(largest, offset.max(axis=0), out=largest)
+            fastest = max(fastest, episode.meta.f_label_hz)
+        if not (largest > 0).all():
+            raise ValueError(f"{dataset}: a joint's leader never left its follower: no bound")
+        _DEMONSTRATED[key] = (largest, fastest)
+    return _DEMONSTRATED[key]
 
 
 def demonstrated_offset_rad(dataset: Path) -> np.ndarray:
     """The largest |θ_leader − θ_follower| (rad) per joint over every demonstration of
     ``dataset``: how far ahead of the follower a leader ever was (cached per process)."""
-    key = str(dataset)
-    if key not in _OFFSETS:
-        largest = np.zeros(N_JOINTS)
-        for episode in iter_dataset(dataset):
-            offset = np.abs(np.asarray(episode.leader_theta) - np.asarray(episode.follower_theta))
-            np.maximum(largest, offset.max(axis=0), out=largest)
-        if not (largest > 0).all():
-            raise ValueError(f"{dataset}: a joint's leader never left its follower: no bound")
-        _OFFSETS[key] = largest
-    return _OFFSETS[key]
+    return _demonstrated(dataset)[0]
+
+
+def guard_speed_factor(f_label_hz: float, dataset: Path) -> float:
+    """max(1, f / f_fastest): how much faster than the fastest demonstration of ``dataset``
+    VFIL's motion runs at the label f (Hz), the factor of the ``speed`` guard scaling."""
+    return max(1.0, f_label_hz / _demonstrated(dataset)[1])
 
 
 def _policy(path: Path) -> tuple[StepPolicy | EnsemblePolicy, Checkpoint]:
@@ -225,6 +240,8 @@ def make_leader(
         if sources.dataset is None:
             raise ValueError("the offset guard is bounded by the demonstrations: give --data DIR")
         offset_limit = sources.runtime.offset_guard * demonstrated_offset_rad(sources.dataset)
+        if sources.runtime.guard_scaling == "speed" and spec.method == "vfil":
+            offset_limit = offset_limit * guard_speed_factor(spec.f_label_hz, sources.dataset)
     label_range = None
     if sources.runtime.label_input == "clamped":
         labels = training_labels_hz(checkpoint)
@@ -244,6 +261,7 @@ def make_leader(
         tempo_gain=sources.runtime.tempo_gain if spec.method == "vfil" else 0.0,
         tempo_joint=sources.runtime.tempo_joint,
         tempo_hysteresis_rad=sources.runtime.tempo_hysteresis_rad,
+        tempo_limit=sources.runtime.tempo_limit,
         offset_limit_rad=offset_limit,
         velocity_reference=sources.runtime.velocity_reference,
         average_observations=norm.average_observations,

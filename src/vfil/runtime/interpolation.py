@@ -57,7 +57,11 @@ from dataclasses import dataclass
 from typing import Literal
 
 from vfil.channels import N_JOINTS
-from vfil.runtime.tempo import DEFAULT_TEMPO_HYSTERESIS_RAD, DEFAULT_TEMPO_JOINT
+from vfil.runtime.tempo import (
+    DEFAULT_TEMPO_HYSTERESIS_RAD,
+    DEFAULT_TEMPO_JOINT,
+    DEFAULT_TEMPO_LIMIT,
+)
 
 Interpolation = Literal["hold", "ramp", "predictive"]
 INTERPOLATIONS: tuple[str, ...] = ("hold", "ramp", "predictive")
@@ -75,6 +79,11 @@ DEFAULT_LABEL_INPUT: LabelInput = "commanded"
 DEFAULT_OFFSET_GUARD = 1.0
 #: VFIL's tempo servo gain, chosen likewise (0 = the paper's clock at f).
 DEFAULT_TEMPO_GAIN = 0.5
+GuardScaling = Literal["fixed", "speed"]
+GUARD_SCALINGS: tuple[str, ...] = ("fixed", "speed")
+#: ``fixed``: the demonstrations' offsets at every label. ``speed``: VFIL's bound grows with
+#: its commanded speed beyond the fastest demonstration (× max(1, f / f_fastest)).
+DEFAULT_GUARD_SCALING: GuardScaling = "fixed"
 
 
 @dataclass(frozen=True)
@@ -99,10 +108,17 @@ class RuntimeConfig:
     tempo_gain: float = DEFAULT_TEMPO_GAIN
     tempo_joint: int = DEFAULT_TEMPO_JOINT
     tempo_hysteresis_rad: float = DEFAULT_TEMPO_HYSTERESIS_RAD
+    tempo_limit: float = DEFAULT_TEMPO_LIMIT
+    """The servo's clock gain stays within [1/limit, limit] (> 1)."""
     offset_guard: float = DEFAULT_OFFSET_GUARD
     """0: off. k > 0: the commanded θ stays within k × the largest leader–follower offset of
     the demonstrations, per joint, of the follower's measured θ (default 1: the offsets the
     demonstrations had, no more)."""
+    guard_scaling: str = DEFAULT_GUARD_SCALING
+    """``fixed``: the bound is the same at every label. ``speed`` (VFIL only: its motion runs
+    f / f_d faster than demonstration d): × max(1, f / f_fastest), f_fastest the fastest
+    demonstration's label, so a command beyond the demonstrated speeds may lead its follower
+    as far as a proportionally faster leader would."""
 
     def __post_init__(self) -> None:
         if self.interpolation not in INTERPOLATIONS:
@@ -152,6 +168,17 @@ class RuntimeConfig:
                 "band > 0 (rad)"
             )
         if not (
+            _is_real(self.tempo_limit) and self.tempo_limit > 1 and math.isfinite(self.tempo_limit)
+        ):
+            raise ValueError(
+                f"RuntimeConfig.tempo_limit={self.tempo_limit!r}: expected a finite bound > 1"
+            )
+        if self.guard_scaling not in GUARD_SCALINGS:
+            raise ValueError(
+                f"RuntimeConfig.guard_scaling={self.guard_scaling!r}: expected one of "
+                f"{', '.join(GUARD_SCALINGS)}"
+            )
+        if not (
             _is_real(self.offset_guard)
             and self.offset_guard >= 0
             and math.isfinite(self.offset_guard)
@@ -188,7 +215,9 @@ class RuntimeConfig:
             "tempo_gain": self.tempo_gain,
             "tempo_joint": self.tempo_joint,
             "tempo_hysteresis_rad": self.tempo_hysteresis_rad,
+            "tempo_limit": self.tempo_limit,
             "offset_guard": self.offset_guard,
+            "guard_scaling": self.guard_scaling,
         }
 
 

@@ -46,7 +46,12 @@ from vfil.runtime.interpolation import (
 from vfil.runtime.kernels import offset_guard
 from vfil.runtime.model_process import ModelProcess, ModelProcessError
 from vfil.runtime.scheduler import ModelStepScheduler
-from vfil.runtime.tempo import DEFAULT_TEMPO_HYSTERESIS_RAD, DEFAULT_TEMPO_JOINT, TempoServo
+from vfil.runtime.tempo import (
+    DEFAULT_TEMPO_HYSTERESIS_RAD,
+    DEFAULT_TEMPO_JOINT,
+    DEFAULT_TEMPO_LIMIT,
+    TempoServo,
+)
 from vfil.timebase import (
     BASE_FREQUENCY_HZ,
     CONTROL_PERIOD_S,
@@ -147,6 +152,8 @@ class ModelLeader:
     follower achieves on joint ``tempo_joint``."""
     tempo_joint: int = DEFAULT_TEMPO_JOINT
     tempo_hysteresis_rad: float = DEFAULT_TEMPO_HYSTERESIS_RAD
+    tempo_limit: float = DEFAULT_TEMPO_LIMIT
+    """The tempo servo's clock gain stays within [1/limit, limit]."""
     offset_limit_rad: np.ndarray | None = None
     """None: the command is the model's. A (7,) bound (rad): the commanded θ is kept within it
     of the follower's measured θ, joint by joint (the leader–follower offsets the
@@ -215,6 +222,7 @@ class ModelLeader:
                 self.tempo_gain,
                 self.control_period_s,
                 hysteresis_rad=self.tempo_hysteresis_rad,
+                limit=self.tempo_limit,
             )
         self._offset_limit: np.ndarray | None = None
         if self.offset_limit_rad is not None:

@@ -27,13 +27,21 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-__all__ = ["DEFAULT_TEMPO_HYSTERESIS_RAD", "DEFAULT_TEMPO_JOINT", "TempoServo"]
+__all__ = [
+    "DEFAULT_TEMPO_HYSTERESIS_RAD",
+    "DEFAULT_TEMPO_JOINT",
+    "DEFAULT_TEMPO_LIMIT",
+    "TempoServo",
+]
 
 DEFAULT_TEMPO_JOINT = 0
 """Joint whose angle the servo times (the base yaw: it sweeps the eraser along the board)."""
 DEFAULT_TEMPO_HYSTERESIS_RAD = 0.1
 """Schmitt band (rad): 40 % of the base yaw's peak-to-peak stroke while wiping (≈ 0.25 rad),
 above its swings while approaching and grasping (≤ 0.07 rad), which must not move the clock."""
+DEFAULT_TEMPO_LIMIT = 1.25
+"""g stays within [1/limit, limit]: the model runs at most 25 % off the normalized time it was
+trained in (the slowest steady trials at unseen labels are ≈ 18 % slow)."""
 
 
 @dataclass
@@ -47,9 +55,8 @@ class TempoServo:
     control_period_s: float
     """Control period ts (s): the time of one :meth:`observe`."""
     hysteresis_rad: float = DEFAULT_TEMPO_HYSTERESIS_RAD
-    limit: float = 1.25
-    """g stays within [1/limit, limit]: the model runs at most 25 % off the normalized time it
-    was trained in (the slowest steady trials at unseen labels are ≈ 18 % slow)."""
+    limit: float = DEFAULT_TEMPO_LIMIT
+    """g stays within [1/limit, limit] (:data:`DEFAULT_TEMPO_LIMIT`)."""
     plausible: float = 2.0
     """Periods outside [1/(plausible f), plausible/f] are not strokes and are ignored."""
     g: float = field(default=1.0, init=False)
