@@ -58,6 +58,7 @@ CASES = [
     ("evaluate", "adapt_lead", float, RUNTIME.adapt_lead),
     ("evaluate", "tempo_servo", float, RUNTIME.tempo_gain),
     ("evaluate", "tempo_limit", float, RUNTIME.tempo_limit),
+    ("evaluate", "tempo_first_gain", float, RUNTIME.tempo_first_gain),
     ("evaluate", "offset_guard", float, RUNTIME.offset_guard),
     ("evaluate", "guard_scaling", str, RUNTIME.guard_scaling),
     ("sweep", "seed", int, EVALUATION.seed),

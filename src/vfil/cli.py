@@ -777,6 +777,14 @@ def _add_runtime_options(parser: argparse.ArgumentParser) -> None:
         f"{DEFAULT_TEMPO_LIMIT:g}: the model runs at most 25 %% off its normalized time)",
     )
     parser.add_argument(
+        "--tempo-first-gain",
+        type=float,
+        default=0.0,
+        metavar="GAIN",
+        help="the tempo servo's gain on the first stroke period it accepts, in (0, 1]; "
+        "default 0: --tempo-servo's, like every other period",
+    )
+    parser.add_argument(
         "--offset-guard",
         type=float,
         default=DEFAULT_OFFSET_GUARD,
@@ -811,6 +819,7 @@ def _runtime_from_args(args: argparse.Namespace):  # -> RuntimeConfig
         tempo_joint=args.tempo_joint,
         tempo_hysteresis_rad=args.tempo_hysteresis,
         tempo_limit=args.tempo_limit,
+        tempo_first_gain=args.tempo_first_gain,
         offset_guard=args.offset_guard,
         guard_scaling=args.guard_scaling,
     )

@@ -40,6 +40,23 @@ def test_each_period_moves_log_g_by_gain_times_its_log_error() -> None:
     )
 
 
+def test_a_first_gain_moves_the_first_period_alone() -> None:
+    # 10 % slow at 0.5 Hz (an open-loop stroke: g does not act on it): the first accepted
+    # period moves log g by first_gain × its log error, every later one by gain × its own.
+    step = math.log(1 / 0.9)
+    for n, periods in ((2000, 1), (3000, 3)):  # 1.8 and 2.7 cycles
+        plain, quick = TempoServo(0.5, 0.5, TS), TempoServo(0.5, 0.5, TS, first_gain=1.0)
+        feed(plain, stroke(0.45, n))
+        feed(quick, stroke(0.45, n))
+        assert plain.periods == quick.periods == periods
+        assert math.log(plain.g) == pytest.approx(periods * 0.5 * step, rel=0.02)
+        assert math.log(quick.g) == pytest.approx(step + (periods - 1) * 0.5 * step, rel=0.02)
+    with pytest.raises(ValueError, match="first_gain"):
+        TempoServo(0.5, 0.5, TS, first_gain=1.5)
+    with pytest.raises(ValueError, match="tempo_first_gain"):
+        RuntimeConfig(tempo_first_gain=-0.5)
+
+
 def test_on_tempo_keeps_g_at_one_and_noise_inside_the_band_is_no_turning_point() -> None:
     rng = np.random.default_rng(0)
     servo = TempoServo(0.6, 0.5, TS)

@@ -262,6 +262,7 @@ def make_leader(
         tempo_joint=sources.runtime.tempo_joint,
         tempo_hysteresis_rad=sources.runtime.tempo_hysteresis_rad,
         tempo_limit=sources.runtime.tempo_limit,
+        tempo_first_gain=sources.runtime.tempo_first_gain or None,
         offset_limit_rad=offset_limit,
         velocity_reference=sources.runtime.velocity_reference,
         average_observations=norm.average_observations,

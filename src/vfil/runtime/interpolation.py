@@ -110,6 +110,9 @@ class RuntimeConfig:
     tempo_hysteresis_rad: float = DEFAULT_TEMPO_HYSTERESIS_RAD
     tempo_limit: float = DEFAULT_TEMPO_LIMIT
     """The servo's clock gain stays within [1/limit, limit] (> 1)."""
+    tempo_first_gain: float = 0.0
+    """0: the servo's first period moves the clock by ``tempo_gain`` like every other. In
+    (0, 1]: its gain on the first period it accepts."""
     offset_guard: float = DEFAULT_OFFSET_GUARD
     """0: off. k > 0: the commanded θ stays within k × the largest leader–follower offset of
     the demonstrations, per joint, of the follower's measured θ (default 1: the offsets the
@@ -173,6 +176,14 @@ class RuntimeConfig:
             raise ValueError(
                 f"RuntimeConfig.tempo_limit={self.tempo_limit!r}: expected a finite bound > 1"
             )
+        if not (
+            _is_real(self.tempo_first_gain)
+            and (self.tempo_first_gain == 0 or 0 < self.tempo_first_gain <= 1)
+        ):
+            raise ValueError(
+                f"RuntimeConfig.tempo_first_gain={self.tempo_first_gain!r}: expected 0 (the "
+                "servo's gain) or a gain in (0, 1]"
+            )
         if self.guard_scaling not in GUARD_SCALINGS:
             raise ValueError(
                 f"RuntimeConfig.guard_scaling={self.guard_scaling!r}: expected one of "
@@ -216,6 +227,7 @@ class RuntimeConfig:
             "tempo_joint": self.tempo_joint,
             "tempo_hysteresis_rad": self.tempo_hysteresis_rad,
             "tempo_limit": self.tempo_limit,
+            "tempo_first_gain": self.tempo_first_gain,
             "offset_guard": self.offset_guard,
             "guard_scaling": self.guard_scaling,
         }

@@ -154,6 +154,8 @@ class ModelLeader:
     tempo_hysteresis_rad: float = DEFAULT_TEMPO_HYSTERESIS_RAD
     tempo_limit: float = DEFAULT_TEMPO_LIMIT
     """The tempo servo's clock gain stays within [1/limit, limit]."""
+    tempo_first_gain: float | None = None
+    """The tempo servo's gain on its first accepted period (None: ``tempo_gain``)."""
     offset_limit_rad: np.ndarray | None = None
     """None: the command is the model's. A (7,) bound (rad): the commanded θ is kept within it
     of the follower's measured θ, joint by joint (the leader–follower offsets the
@@ -223,6 +225,7 @@ class ModelLeader:
                 self.control_period_s,
                 hysteresis_rad=self.tempo_hysteresis_rad,
                 limit=self.tempo_limit,
+                first_gain=self.tempo_first_gain,
             )
         self._offset_limit: np.ndarray | None = None
         if self.offset_limit_rad is not None:

@@ -57,6 +57,9 @@ class TempoServo:
     hysteresis_rad: float = DEFAULT_TEMPO_HYSTERESIS_RAD
     limit: float = DEFAULT_TEMPO_LIMIT
     """g stays within [1/limit, limit] (:data:`DEFAULT_TEMPO_LIMIT`)."""
+    first_gain: float | None = None
+    """Gain of the first accepted period (None: ``gain``). At 0.2 Hz a trial holds six strokes,
+    and with gain 0.5 a steady error is halved only once a period."""
     plausible: float = 2.0
     """Periods outside [1/(plausible f), plausible/f] are not strokes and are ignored."""
     g: float = field(default=1.0, init=False)
@@ -72,6 +75,10 @@ class TempoServo:
                 raise ValueError(f"TempoServo.{name}={value!r}: expected a finite value > 0")
         if not (0 < self.gain <= 1):
             raise ValueError(f"TempoServo.gain={self.gain!r}: expected 0 < gain <= 1")
+        if self.first_gain is not None and not (0 < self.first_gain <= 1):
+            raise ValueError(
+                f"TempoServo.first_gain={self.first_gain!r}: expected None or 0 < gain <= 1"
+            )
         for name in ("limit", "plausible"):
             value = getattr(self, name)
             if not (value > 1 and math.isfinite(value)):
@@ -136,7 +143,8 @@ class TempoServo:
         if not low <= period_s <= high:
             self.ignored += 1
             return
-        log_g = self._log_g + self.gain * math.log(period_s * self.f_label_hz)
+        gain = self.gain if self.periods or self.first_gain is None else self.first_gain
+        log_g = self._log_g + gain * math.log(period_s * self.f_label_hz)
         self._log_g = min(max(log_g, -self._log_limit), self._log_limit)
         self.g = math.exp(self._log_g)
         self.periods += 1
