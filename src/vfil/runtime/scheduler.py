@@ -109,6 +109,18 @@ def _exact_ratio(model_period: Period, control_period: Period) -> Fraction:
     return exact
 
 
+def _model_ratio(model_period_s: Period, control_period_s: float) -> Fraction:
+    """T_m/ts as :func:`_exact_ratio` gives it, refused below 1 (T_m must be a period >= ts)."""
+    check_positive_finite("model_period_s", model_period_s)
+    ratio = _exact_ratio(model_period_s, control_period_s)
+    if ratio < 1:
+        raise ValueError(
+            f"model_period_s ({float(model_period_s)!r} s) must be >= control_period_s "
+            f"({float(control_period_s)!r} s): the model can step at most once per control step"
+        )
+    return ratio
+
+
 class _SchedulerCounters:
     """What both schedulers report about their clock (their slots hold the values)."""
 
@@ -171,13 +183,7 @@ class ModelStepScheduler(_SchedulerCounters):
     ) -> None:
         """Schedule model steps of period model_period_s on a control_period_s clock (both s)."""
         ts = check_positive_finite("control_period_s", control_period_s)
-        check_positive_finite("model_period_s", model_period_s)
-        ratio = _exact_ratio(model_period_s, control_period_s)
-        if ratio < 1:
-            raise ValueError(
-                f"model_period_s ({float(model_period_s)!r} s) must be >= control_period_s "
-                f"({ts!r} s): the model can step at most once per control step"
-            )
+        ratio = _model_ratio(model_period_s, control_period_s)
         self._control_period_s = ts
         self._initial = ratio
         self._set_ratio(ratio)
@@ -272,15 +278,10 @@ class ModelStepScheduler(_SchedulerCounters):
         integer arithmetic between retimes. Afterwards :meth:`control_step_of`,
         :meth:`fires_at` and :meth:`schedule` describe the schedule from the latest step on.
         """
-        check_positive_finite("model_period_s", model_period_s)
-        ratio = _exact_ratio(model_period_s, self._control_period_s).limit_denominator(
+        # a ratio >= 1 stays >= 1: 1/1 is nearer to it than any fraction below 1
+        ratio = _model_ratio(model_period_s, self._control_period_s).limit_denominator(
             _SNAP_MAX_DENOMINATOR
         )
-        if ratio < 1:
-            raise ValueError(
-                f"model_period_s ({float(model_period_s)!r} s) must be >= control_period_s "
-                f"({self._control_period_s!r} s): the model can step at most once per control step"
-            )
         if ratio == self._ratio:
             return
         if self._steps == 0:  # nothing fired yet: the whole schedule takes the new period
