@@ -220,3 +220,15 @@ def test_without_the_servo_nothing_changes_and_cfil_refuses_it() -> None:
     with pytest.raises(ValueError):
         RuntimeConfig(tempo_joint=7)
     assert RuntimeConfig(tempo_gain=0.5).to_dict()["tempo_gain"] == 0.5
+
+
+def test_an_adapted_lead_keeps_the_servos_and_the_guards_diagnostics() -> None:
+    leader = ModelLeader(
+        Recording(), "vfil", 1.0, tempo_gain=0.5, adapt_lead=2.0, offset_limit_rad=np.full(7, 0.01)
+    )
+    leader.start(slow_follower(0, 0.9))
+    for k in range(3000):
+        leader.command(k, slow_follower(k, 0.9))
+    diagnostics = leader.diagnostics()
+    assert {"tempo", "guarded_steps", "lead_final_s", "lead_mean_s"} <= diagnostics.keys()
+    assert diagnostics["tempo"]["periods"] > 0 and diagnostics["lead_updates"] > 0

@@ -451,11 +451,11 @@ class ModelLeader:
             adapted["guarded_steps"] = self.guarded_steps
         if self.adapt_lead:
             n = self._lead_updates
-            adapted = {
-                "lead_final_s": self.lead_s,
-                "lead_mean_s": self._lead_sum / n if n else math.nan,
-                "lead_updates": n,
-            }
+            adapted.update(
+                lead_final_s=self.lead_s,
+                lead_mean_s=self._lead_sum / n if n else math.nan,
+                lead_updates=n,
+            )
         return {
             "interpolation": self.interpolation,
             "lead_s": self._initial_lead_s,
