@@ -1,10 +1,10 @@
 """Pooled probe figures of runtime variants (scripts/runtime_probe.sh's layout), one row each.
 
 usage: python scripts/probe_pool.py OUT VARIANT [VARIANT ...]
-VFIL pools OUT/train_V, OUT/lo_V and OUT/hi_V (18 + 10 + 10 trials), CFIL those of
-OUT/train_V_cfil, OUT/lo_V_cfil and OUT/hi_V_cfil that exist. For the layout of
-scripts/speed_edge_probe.sh (OUT/up_s<seed>_V, OUT/down_s<seed>_V) VFIL's rows are twice the
-speed ("up"), half ("down") and both, pooled over the seeds.
+VFIL pools those of OUT/train_V, OUT/lo_V and OUT/hi_V that exist (18 + 10 + 10 trials in
+runtime_probe.sh; lo and hi alone in far_edge_probe.sh), CFIL likewise OUT/*_V_cfil. For the
+layout of scripts/speed_edge_probe.sh (OUT/up_s<seed>_V, OUT/down_s<seed>_V) VFIL's rows are
+twice the speed ("up"), half ("down") and both, pooled over the seeds.
 Prints a markdown table: successes with their 95 % Wilson interval, on tempo (±10 %),
 successes within ±5 % and ±3 % of the label, and the mean and worst |error| of the achieved
 frequency of the successful trials.
@@ -56,7 +56,8 @@ def main() -> None:
             if dirs:
                 print(row(f"{name} ({side})", "VFIL", dirs))
         vfil = [out / f"{part}_{name}" for part in ("train", "lo", "hi")]
-        if all((d / "results.json").exists() for d in vfil):
+        vfil = [d for d in vfil if (d / "results.json").exists()]
+        if vfil:
             print(row(name, "VFIL", vfil))
         cfil = [out / f"{part}_{name}_cfil" for part in ("train", "lo", "hi")]
         cfil = [d for d in cfil if (d / "results.json").exists()]

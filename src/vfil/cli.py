@@ -774,7 +774,7 @@ def _add_runtime_options(parser: argparse.ArgumentParser) -> None:
         default=DEFAULT_TEMPO_LIMIT,
         metavar="G",
         help="the tempo servo's clock gain stays within [1/G, G] (G > 1; default "
-        f"{DEFAULT_TEMPO_LIMIT:g}: the model runs at most 25 %% off its normalized time)",
+        f"{DEFAULT_TEMPO_LIMIT:g}: the model runs at most 50 %% off its normalized time)",
     )
     parser.add_argument(
         "--tempo-first-gain",

@@ -81,9 +81,12 @@ def test_implausible_periods_are_ignored_and_g_is_bounded() -> None:
     servo = TempoServo(1.4, 1.0, TS)
     feed(servo, stroke(0.5, 5000))  # 2 s periods against 0.714 s: beyond the factor 2
     assert servo.periods == 0 and servo.ignored > 0 and servo.g == 1.0
-    bounded = TempoServo(1.0, 1.0, TS, limit=1.2)  # default 1.25
+    bounded = TempoServo(1.0, 1.0, TS, limit=1.2)
     feed(bounded, stroke(0.7, 10_000))
     assert bounded.g == pytest.approx(1.2)
+    default = TempoServo(1.0, 1.0, TS)  # a stroke 1.67 x too slow: the default bound, 1.5, holds
+    feed(default, stroke(0.6, 10_000))
+    assert default.limit == 1.5 and default.g == pytest.approx(1.5)
     with pytest.raises(ValueError):
         TempoServo(1.0, 0.0, TS)
     with pytest.raises(ValueError):
