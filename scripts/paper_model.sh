@@ -5,15 +5,17 @@
 # Defaults: the beat-paced demonstrations of the 3-seed quick campaign (runs/beat3/out, made by
 # `vfil reproduce --out runs/beat3/out --train-seeds 3 --operator-pace beat`), the paper
 # preset's own recipe for both methods.
-# Usage: scripts/paper_model.sh train|eval|pair   (run from the repository root)
+# Usage: scripts/paper_model.sh train|eval|select|pair   (run from the repository root)
+#   select: `vfil select` over each run's snapshots, then the protocol on RUN/selected.
 #   METHODS (default "vfil cfil") picks the methods; TRAIN_ARGS adds `vfil train` options for
 #   both, TRAIN_ARGS_vfil / TRAIN_ARGS_cfil for one; CAMPAIGN is the quick campaign whose
-#   demonstrations, measured leads and seed-0 evaluation are used (BASE: another evaluation
-#   of the quick seed-0 models to pair with, in the layout of `vfil evaluate`). This stop's run, each method
-#   with its quick recipe (docs/training.md, "The paper-size model on the guard-and-servo runtime"):
+#   demonstrations, measured leads and seed-0 evaluation are used (BASE: another evaluation of
+#   the quick seed-0 models to pair with, in the layout of `vfil evaluate`). The later stop's
+#   run, each method with its quick recipe (docs/training.md, "The paper-size model on the
+#   guard-and-servo runtime"):
 #   CAMPAIGN=runs/seeds3 OUT=runs/paper_s3 EPOCHS=24 TRAIN_ARGS="--snapshot-every 4" \
 #       TRAIN_ARGS_vfil="--feedback-passes 2" TRAIN_ARGS_cfil="--average-observations on" \
-#       scripts/paper_model.sh train
+#       scripts/paper_model.sh train   (then eval, select; pair with BASE=runs/paper_s3/base)
 set -euo pipefail
 CAMPAIGN=${CAMPAIGN:-runs/beat3/out}
 DATA=${DATA:-$CAMPAIGN/demos}
@@ -45,6 +47,17 @@ eval)
             --out "$OUT/eval_$m" >"$OUT/eval_$m.log" 2>&1
     done
     ;;
+select)
+    # `vfil select` (the closed-loop probe at the training labels, trial seeds disjoint from the
+    # evaluation's) over each run's snapshots and best, then the protocol on the winner
+    for m in ${METHODS:-vfil cfil}; do
+        /usr/bin/time -v $VFIL select "$OUT/$m" --data "$DATA" --workers "${WORKERS:-2}" \
+            --quiet >"$OUT/select_$m.log" 2>&1
+        $VFIL evaluate --$m "$OUT/$m/selected" --methods $m --data "$DATA" --seed 0 \
+            --workers "${WORKERS:-2}" --lag-cache "$CAMPAIGN/eval/tracking_lag.json" --quiet \
+            --out "$OUT/eval_${m}_selected" >"$OUT/eval_${m}_selected.log" 2>&1
+    done
+    ;;
 pair)
     mkdir -p "$OUT/eval"
     .venv/bin/python - "$OUT" <<'PY'
@@ -56,5 +69,5 @@ rows = [r for m in ("vfil", "cfil") for r in json.loads((out / f"eval_{m}" / "re
 PY
     .venv/bin/python scripts/paired_table.py "${BASE:-$CAMPAIGN/eval/seed_0}" "$OUT/eval" | tee "$OUT/paired.md"
     ;;
-*) echo "usage: $0 train|eval|pair" >&2; exit 2 ;;
+*) echo "usage: $0 train|eval|select|pair" >&2; exit 2 ;;
 esac
