@@ -90,6 +90,10 @@ def test_each_method_gets_its_own_recipe_of_the_preset():
     cfil = TrainConfig.from_preset("quick", "cfil")
     assert vfil.feedback_passes == METHOD_RECIPES[("quick", "vfil")]["feedback_passes"] > 0
     assert vfil.normalization == TrainConfig.from_preset("quick").normalization
+    # VFIL's label noise is its own (a probe far beyond the labels chose 3.0); CFIL keeps the
+    # preset's, as its label is its only cue of speed.
+    assert vfil.label_noise_std == 3.0 > TrainConfig.from_preset("quick").label_noise_std
+    assert cfil.label_noise_std == TrainConfig.from_preset("quick").label_noise_std
     assert cfil.feedback_passes == 0
     assert (
         cfil.normalization.average_observations

@@ -125,8 +125,8 @@ def add_train_parser(subparsers: Any) -> argparse.ArgumentParser:
         "--label-noise",
         type=float,
         default=None,
-        help="noise std on the scaled label input, one draw per sequence (default: preset, "
-        "1.0 for quick)",
+        help="noise std on the scaled label input, one draw per sequence (default: the "
+        "preset's recipe for the method; quick: 3.0 for VFIL, 1.0 for CFIL)",
     )
     p.add_argument(
         "--feedback-passes",

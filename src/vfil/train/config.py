@@ -293,7 +293,7 @@ class TrainConfig:
 
 
 METHOD_RECIPES: dict[tuple[str, str], dict[str, Any]] = {
-    ("quick", "vfil"): {"feedback_passes": 2},
+    ("quick", "vfil"): {"feedback_passes": 2, "label_noise_std": 3.0},
     ("quick", "cfil"): {"average_observations": True},
 }
 """Per preset and method, what differs from the preset. Chosen for each method by the same
@@ -306,7 +306,10 @@ passes, one training seed). Four feedback passes probed better for both methods 
 beat-paced demonstrations (VFIL 44/54 against 38, CFIL 39/54 against 31, three seeds each) but
 not on the default ones (VFIL 20/36 against 22, CFIL 18/36 against 23, training seeds 0 and 1),
 so they stay an option (``--feedback-passes 4``); they cost 11 % more of a timed ``reproduce``
-(docs/training.md)."""
+(docs/training.md). Quick VFIL's label noise 3.0 (scaled; the preset's 1.0 stays CFIL's): chosen
+by a probe of the label-edge models far beyond their labels (1.3, 1.75, 1.05 and 0.32 Hz, trial
+seed 1000): VFIL 217/240 against 172/240 over three training seeds, CFIL 70/80 against 73/80 on
+one (docs/training.md, "Label noise far beyond the labels")."""
 
 
 def learning_rate_at(config: TrainConfig, epoch: int) -> float:
