@@ -5,7 +5,8 @@
 # labels at labels no evaluation table lists: 2.2 x (lo at 1.3 Hz, hi at 1.75 Hz) and the far
 # edge (lo at 1.05 Hz, hi at 0.32 Hz); trial seed 1000, 15 and 10 cm, 10 trials per cell.
 # usage: EDGE=DIR OUT=DIR [METHODS="vfil cfil"] scripts/label_noise_probe.sh NOISE
-#   EDGE holds demos_{lo,hi} and the baseline models (runs/edge). Writes OUT/edge/M_{lo,hi}
+#   EDGE holds demos_{lo,hi} and the baseline models, trained with label noise 1.0 (runs/edge,
+#   trained before VFIL's recipe became 3.0; the script refuses others). Writes OUT/edge/M_{lo,hi}
 #   (the retrained runs) and OUT/{x2.2,far}_{base,noise}/{lo,hi}_p[_cfil]; then
 #   python scripts/probe_pool.py OUT/x2.2_noise p (and the others) pools them.
 set -euo pipefail
@@ -14,6 +15,12 @@ out=${OUT:?set OUT}
 noise=${1:?give the label noise to probe, e.g. 3.0}
 methods=${METHODS:-vfil cfil}
 vfil=.venv/bin/vfil
+for method in $methods; do
+    for side in lo hi; do
+        base=$(.venv/bin/python -c "import json,sys; print(json.load(open(sys.argv[1]))['config']['label_noise_std'])" "$edge/${method}_$side/run.json")
+        [ "$base" = 1.0 ] || { echo "$edge/${method}_$side has label noise $base, not 1.0" >&2; exit 2; }
+    done
+done
 mkdir -p "$out/edge"
 for side in lo hi; do ln -sfn "$(realpath "$edge/demos_$side")" "$out/edge/demos_$side"; done
 for method in $methods; do
