@@ -152,6 +152,7 @@ def test_reproduce_again_into_its_own_output_is_refused_before_it_touches_anythi
         {"train_seeds": 3, "select": True, "seed": 7, "trials": 2, "preset": "smoke"},
         {"feedback_passes": 4, "feedback_prob": 0.75},
         {"feedback_passes": 0},
+        {"label_noise": 1.0},
     ],
 )
 def test_the_reports_command_line_makes_the_same_run(tmp_path, changes):
@@ -175,6 +176,7 @@ def test_the_reports_command_line_makes_the_same_run(tmp_path, changes):
         "operator_pace",
         "feedback_passes",
         "feedback_prob",
+        "label_noise",
     ):
         assert getattr(args, name) == getattr(config, name), name
     assert Path(args.out) == config.out
@@ -195,6 +197,15 @@ def test_the_feedback_options_reach_both_methods_training_and_keep_the_rest_of_e
     assert not quick.training("vfil").normalization.average_observations
     default = pipeline_stages(ReproduceConfig(out=tmp_path))
     assert [default.training(m).feedback_passes for m in ("vfil", "cfil")] == [2, 0]
+    # --label-noise likewise replaces each method's label noise (quick: 3.0 VFIL, 1.0 CFIL).
+    assert [default.training(m).label_noise_std for m in ("vfil", "cfil")] == [3.0, 1.0]
+    previous = pipeline_stages(ReproduceConfig(out=tmp_path, label_noise=1.0))
+    for method in ("vfil", "cfil"):
+        c = previous.training(method)
+        assert (c.label_noise_std, c.feedback_passes) == (
+            1.0,
+            default.training(method).feedback_passes,
+        )
 
     config = ReproduceConfig(
         out=tmp_path, preset="smoke", workers=1, feedback_passes=1, show_progress=False
@@ -207,7 +218,11 @@ def test_the_feedback_options_reach_both_methods_training_and_keep_the_rest_of_e
 
 @pytest.mark.parametrize(
     ("changes", "message"),
-    [({"feedback_passes": -1}, "feedback_passes"), ({"feedback_prob": 1.5}, "feedback_prob")],
+    [
+        ({"feedback_passes": -1}, "feedback_passes"),
+        ({"feedback_prob": 1.5}, "feedback_prob"),
+        ({"label_noise": -1.0}, "label_noise_std"),
+    ],
 )
 def test_a_bad_recipe_option_is_refused_before_anything_is_written(tmp_path, changes, message):
     from vfil.reproduce import ReproduceConfig

@@ -656,6 +656,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         operator_pace=args.operator_pace,
         feedback_passes=args.feedback_passes,
         feedback_prob=args.feedback_prob,
+        label_noise=args.label_noise,
     )
     with output_lock(args.out, "reproduce", beside=True):
         report = reproduce(config)
@@ -1174,6 +1175,14 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="probability per step that a feedback pass replaces a follower input, 0 to 1 "
         "(default: preset, 0.5)",
+    )
+    rep.add_argument(
+        "--label-noise",
+        type=float,
+        default=None,
+        help="label-input noise std (scaled units, one draw per sequence) for both methods' "
+        "training, as `vfil train --label-noise` (default: each method's recipe, 3.0 for quick "
+        "VFIL and 1.0 for CFIL; 1.0 gives the recipe before that, docs/training.md)",
     )
     rep.add_argument("--quiet", action="store_true", help="no progress bars")
     rep.set_defaults(func=_cmd_reproduce)

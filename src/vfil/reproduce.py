@@ -81,6 +81,9 @@ class ReproduceConfig:
     (:data:`vfil.train.config.METHOD_RECIPES`)."""
     feedback_prob: float | None = None
     """Probability per step that a feedback pass replaces a follower input; None: the preset's."""
+    label_noise: float | None = None
+    """Label-input noise std (scaled) for both methods' training; None keeps each method's
+    recipe (quick: 3.0 for VFIL, 1.0 for CFIL; 1.0 for both is the recipe before that)."""
 
     def __post_init__(self) -> None:
         if self.preset not in PRESETS:
@@ -102,7 +105,11 @@ class ReproduceConfig:
     @property
     def training_overrides(self) -> dict[str, Any]:
         """The training fields these options replace, for both methods alike."""
-        given = {"feedback_passes": self.feedback_passes, "feedback_prob": self.feedback_prob}
+        given = {
+            "feedback_passes": self.feedback_passes,
+            "feedback_prob": self.feedback_prob,
+            "label_noise_std": self.label_noise,
+        }
         return {name: value for name, value in given.items() if value is not None}
 
 
@@ -327,6 +334,8 @@ def reproduce_command(out: Path, config: ReproduceConfig) -> str:
         flags += f" --feedback-passes {config.feedback_passes}"
     if config.feedback_prob is not None:
         flags += f" --feedback-prob {config.feedback_prob:g}"
+    if config.label_noise is not None:
+        flags += f" --label-noise {config.label_noise:g}"
     return (
         f"vfil reproduce --out {out} --preset {config.preset} --seed {config.seed}"
         f" --trials {config.trials}{flags}"
