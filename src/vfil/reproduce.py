@@ -115,7 +115,7 @@ class ReproduceConfig:
 
 def pipeline_stages(config: ReproduceConfig) -> Preset:
     """What each stage runs: the preset at the pipeline's seed and trials, with its options
-    (the operator's pace, the training recipe's feedback) applied."""
+    (the operator's pace, the training recipe's feedback and label noise) applied."""
     stages = preset(config.preset, config.seed, config.trials)
     operator = replace(stages.collection.operator, pace=config.operator_pace)
     return replace(
