@@ -5,7 +5,8 @@
 # 0.2 Hz is half of 0.4). Trial seed 1000, 15 and 10 cm, TRIALS per cell (default 10). Each
 # model's --data is its own training data. docs/runtime.md, "The label input at the far edges".
 # LO_HZ and HI_HZ move the two labels (docs/runtime.md, "The servo's limit": 1.3 and 1.75 Hz).
-# usage: EDGE=DIR OUT=DIR [METHODS="vfil cfil"] [TRIALS=10] [LO_HZ=1.05] [HI_HZ=0.32] \
+# SIDES runs only some of the two models (default "lo hi").
+# usage: EDGE=DIR OUT=DIR [METHODS="vfil cfil"] [TRIALS=10] [LO_HZ=1.05] [HI_HZ=0.32] [SIDES] \
 #            scripts/far_edge_probe.sh NAME [OPTIONS...]
 #   Writes OUT/{lo,hi}_NAME[_cfil]; python scripts/probe_pool.py OUT NAME pools them.
 set -euo pipefail
@@ -16,7 +17,7 @@ vfil=.venv/bin/vfil
 mkdir -p "$out"
 for method in ${METHODS:-vfil cfil}; do
     tag=$([ "$method" = vfil ] && echo "$name" || echo "${name}_$method")
-    for side in lo hi; do
+    for side in ${SIDES:-lo hi}; do
         label=$([ $side = lo ] && echo "${LO_HZ:-1.05}" || echo "${HI_HZ:-0.32}")
         dest="$out/${side}_$tag"
         [ -f "$dest/table.md" ] || $vfil evaluate "--$method" "$edge/${method}_$side" \

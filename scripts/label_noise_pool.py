@@ -4,8 +4,8 @@ far beyond the labels").
 usage: python scripts/label_noise_pool.py PROBE_DIR SEEDS_DIR
 PROBE_DIR is scripts/label_noise_probe.sh's OUT (training seed 0: x2.2_{base,noise} and
 far_{base,noise}, each with {lo,hi}_p); SEEDS_DIR is scripts/label_noise_seeds.sh's OUT (other
-seeds: vfil_SIDE_sSEED_nNOISE_HZ). Prints one row per label noise and training seed, then the
-pooled row, in scripts/probe_pool.py's columns.
+seeds: sSEED_nNOISE/{x2.2,far}/{lo,hi}_p). Prints one row per label noise and training seed,
+then the pooled row, in scripts/probe_pool.py's columns.
 """
 
 import sys
@@ -13,7 +13,14 @@ from pathlib import Path
 
 from probe_pool import row
 
-CELLS = {"lo": ("1.3", "1.05"), "hi": ("1.75", "0.32")}
+
+def cells(root: Path, suffix: str = "") -> list[Path]:
+    """The four cells under ``root``: {x2.2,far}{suffix}/{lo,hi}_p."""
+    return [
+        root / f"{probe}{suffix}" / f"{side}_p"
+        for probe in ("x2.2", "far")
+        for side in ("lo", "hi")
+    ]
 
 
 def main() -> None:
@@ -26,14 +33,12 @@ def main() -> None:
     )
     print("|---|---|---|---|---|---|---|")
     for noise, tag in (("1.0", "base"), ("3.0", "noise")):
+        roots = {0: probe}
+        roots |= {int(d.name.split("_")[0][1:]): d for d in seeds.glob(f"s*_n{noise}")}
         every: list[Path] = []
-        seed0 = [probe / f"{p}_{tag}" / f"{side}_p" for p in ("x2.2", "far") for side in CELLS]
-        found = {0: [d for d in seed0 if (d / "results.json").exists()]}
-        for d in sorted(seeds.glob(f"vfil_*_s*_n{noise}_*")):
-            if (d / "results.json").exists():
-                seed = int(d.name.split("_")[2][1:])
-                found.setdefault(seed, []).append(d)
-        for seed, dirs in sorted(found.items()):
+        for seed, root in sorted(roots.items()):
+            found = cells(root, f"_{tag}") if seed == 0 else cells(root)
+            dirs = [d for d in found if (d / "results.json").exists()]
             print(row(f"label noise {noise}, seed {seed} ({len(dirs)} cells)", "VFIL", dirs))
             every += dirs
         print(row(f"**label noise {noise}, pooled**", "VFIL", every))
