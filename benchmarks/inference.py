@@ -1,7 +1,7 @@
 """Single-step F2FL latency: StepPolicy (full, prepared) vs nn.LSTM one step vs LSTMCell loop.
 
 Usage: python benchmarks/inference.py [--threads 1] [--repeats 2000] [--sizes paper quick]
-                                      [--flush-mb 0]
+                                      [--flush-mb 0] [--ensemble 3]
 
 Every variant runs batch 1, one step per call, with state carried, on the same random weights
 and inputs, interleaved in rounds so that machine noise hits them alike. StepPolicy's time
@@ -11,7 +11,9 @@ time only the network (plus tensor wrapping). StepPolicy rows:
   prepared step   step() alone, timed after an untimed prepare(): the latency from input to
                   output when the runtime prepares between steps;
   prepare()       prepare() alone, timed after an untimed step(): the work moved off the path;
-  step+prepare    step(x, prepare_next=True): the total work per step when preparing.
+  step+prepare    step(x, prepare_next=True): the total work per step when preparing;
+  ensemble of K   EnsemblePolicy of K members (other random weights), full and prepared step:
+                  what `vfil ensemble` and `vfil reproduce --ensemble` cost per model step.
 Reference rows: "GEMV floor" is the bare matrix–vector products (np.dot, float32, StepPolicy's
 layout), which at batch 1 bound any implementation: all L fused [W_ih | b | W_hh] products for
 a full step, the L W_ih ones alone for a prepared step. With --flush-mb N, N MiB are written
@@ -36,7 +38,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument(
         "--flush-mb", type=int, default=0, help="MiB written before each timed call (default 0)"
     )
+    p.add_argument(
+        "--ensemble", type=int, default=3, help="members of the ensemble rows (default 3; 0: none)"
+    )
     args = p.parse_args(argv)
+    if args.ensemble < 0:
+        p.error("need --ensemble ≥ 0")
     if args.threads < 1 or args.repeats < args.rounds or args.rounds < 1 or args.flush_mb < 0:
         p.error("need --threads ≥ 1, --rounds ≥ 1, --repeats ≥ --rounds and --flush-mb ≥ 0")
     return args
@@ -58,6 +65,7 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 from vfil.model import F2FL, ChannelScaler, ModelConfig, StepPolicy  # noqa: E402
+from vfil.model.ensemble import EnsemblePolicy  # noqa: E402
 
 StepFn = Callable[[np.ndarray], np.ndarray]
 
@@ -225,6 +233,13 @@ def bench_size(name: str, args: argparse.Namespace) -> list[tuple[str, str, floa
         prep_only.prepare()
 
     nn_lstm = make_nn_lstm_step(model, scaler)
+    ensembles = []
+    for _ in range(2):  # one stepped in full, one prepared between its steps
+        members = []
+        for k in range(args.ensemble):
+            torch.manual_seed(1 + k)
+            members.append(StepPolicy(F2FL(cfg).eval(), scaler))
+        ensembles.append(EnsemblePolicy(members) if members else None)
     variants = {
         "ours: full step (no prepare)": Variant(full.step),
         "ours: prepared step (latency)": Variant(prepared.step, setup=prepare),
@@ -235,6 +250,12 @@ def bench_size(name: str, args: argparse.Namespace) -> list[tuple[str, str, floa
         "GEMV floor, full (L fused)": Variant(make_gemv_floor(cfg, fused=True)),
         "GEMV floor, prepared (L W_ih)": Variant(make_gemv_floor(cfg, fused=False)),
     }
+    if args.ensemble:
+        whole, ready = ensembles
+        variants[f"ensemble of {args.ensemble}: full step"] = Variant(whole.step)
+        variants[f"ensemble of {args.ensemble}: prepared"] = Variant(
+            ready.step, setup=lambda _: ready.prepare()
+        )
     # Same numbers before timing, over the 256 inputs from a fresh state: ours unprepared and
     # prepared (must agree bit for bit) vs nn.LSTM.
     ours = np.stack([full.step(x) for x in xs])

@@ -1,4 +1,5 @@
-"""`vfil reproduce --train-seeds 2 --select`, smoke scale: layout, pooled statistics, selection."""
+"""`vfil reproduce --train-seeds 2 --select --ensemble`, smoke scale: layout, pooled statistics,
+selection, and the ensembles of the seeds."""
 
 import json
 
@@ -12,7 +13,7 @@ from vfil.eval.statistics import wilson_interval
 def seeds_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("reproduce-seeds")
     argv = ["reproduce", "--out", str(out), "--preset", "smoke", "--seed", "5"]
-    assert main([*argv, "--train-seeds", "2", "--select", "--quiet"]) == 0
+    assert main([*argv, "--train-seeds", "2", "--select", "--ensemble", "--quiet"]) == 0
     return out
 
 
@@ -62,7 +63,7 @@ def test_pooled_table_and_statistics_agree_with_the_per_seed_results(seeds_run):
 def test_report_names_the_seeds_the_selection_and_its_wall_time(seeds_run):
     report = (seeds_run / "report.md").read_text()
     for needle in (
-        "--train-seeds 2 --select",
+        "--train-seeds 2 --select --ensemble",
         "2 training seeds per method (5–6)",
         "## Closed-loop model selection",
         "| select vfil seed 5 |",
@@ -80,4 +81,39 @@ def test_zero_training_seeds_is_refused_in_one_line(tmp_path, capsys):
     assert main(["reproduce", "--out", str(tmp_path / "x"), "--train-seeds", "0"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "train_seeds=0: must be >= 1" in err
+    assert not (tmp_path / "x").exists()
+
+
+def test_each_methods_ensemble_is_its_evaluated_checkpoints_on_the_same_trials(seeds_run):
+    """--ensemble: runs/<method>/ensemble names the checkpoints each seed was evaluated with
+    (here RUN/selected), and eval/ensemble runs both on the per-seed evaluations' trial seeds."""
+    from vfil.model.ensemble import load_policy
+
+    per_seed = json.loads((seeds_run / "eval" / "seed_5" / "results.json").read_text())
+    records = json.loads((seeds_run / "eval" / "ensemble" / "results.json").read_text())
+    settings = json.loads((seeds_run / "eval" / "ensemble" / "settings.json").read_text())
+    for method in ("vfil", "cfil"):
+        ensemble = seeds_run / "runs" / method / "ensemble"
+        manifest = json.loads((ensemble / "ensemble.json").read_text())
+        members = [(ensemble / m["path"]).resolve() for m in manifest["members"]]
+        assert members == [
+            (seeds_run / "runs" / method / f"seed_{s}" / "selected").resolve() for s in (5, 6)
+        ]
+        assert len(load_policy(ensemble)[0].members) == 2
+        assert settings["sources"][f"{method}_checkpoint"] == str(ensemble)
+        keys = [(r["f_label"], r["trial"], r["seed"]) for r in records if r["method"] == method]
+        assert keys == [
+            (r["f_label"], r["trial"], r["seed"]) for r in per_seed if r["method"] == method
+        ]
+    assert {r["method"] for r in records} == {"vfil", "cfil"}  # no playback: it has no model
+    report = (seeds_run / "report.md").read_text()
+    assert "## The ensembles of the 2 training seeds" in report
+    assert "| evaluate the ensembles of 2 seeds |" in report
+    assert (seeds_run / "eval" / "ensemble" / "table.md").read_text() in report
+
+
+def test_an_ensemble_of_one_seed_is_refused_before_anything_is_written(tmp_path, capsys):
+    assert main(["reproduce", "--out", str(tmp_path / "x"), "--ensemble"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "an ensemble needs at least 2 training seeds" in err
     assert not (tmp_path / "x").exists()

@@ -657,6 +657,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         feedback_passes=args.feedback_passes,
         feedback_prob=args.feedback_prob,
         label_noise=args.label_noise,
+        ensemble=args.ensemble,
     )
     with output_lock(args.out, "reproduce", beside=True):
         report = reproduce(config)
@@ -1153,6 +1154,13 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="choose each run's checkpoint by `vfil select` (closed-loop probe at the training "
         "labels) and evaluate RUN/selected instead of RUN/best",
+    )
+    rep.add_argument(
+        "--ensemble",
+        action="store_true",
+        help="with --train-seeds K >= 2: also run each method's K checkpoints as one policy "
+        "(the mean of their outputs, as `vfil ensemble`) and evaluate both ensembles on the "
+        "same trial seeds into eval/ensemble/, reported beside the pooled seeds",
     )
     rep.add_argument(
         "--operator-pace",

@@ -12,7 +12,10 @@ per-seed totals, and per cell the pooled rate with a 95 % Wilson interval over t
 and a seeded bootstrap over seeds × trials — plus ``eval/statistics.json``. K = 1 writes today's
 layout (``runs/<method>/``, ``eval/``). ``select`` runs the closed-loop probe of
 :mod:`vfil.eval.selection` on every trained run and evaluates ``RUN/selected`` instead of
-``RUN/best``; its wall time is a row of the report's wall-time table.
+``RUN/best``; its wall time is a row of the report's wall-time table. ``ensemble`` (K > 1)
+also writes ``runs/<method>/ensemble/`` — the mean of that method's K evaluated checkpoints
+(:mod:`vfil.model.ensemble`) — and evaluates both ensembles into ``eval/ensemble/`` on the same
+trial seeds, in the report beside the pooled seeds.
 
 On two or more cores VFIL and CFIL train at once, and when one has finished (CFIL, in about
 half VFIL's time) its trials and playback's run on the core it freed while the other still
@@ -48,6 +51,7 @@ from vfil.eval.run import run_evaluation, run_trials_while
 from vfil.eval.selection import SelectionResult, select_checkpoint
 from vfil.eval.statistics import BOOTSTRAP_RESAMPLES, bootstrap_interval, wilson_interval
 from vfil.eval.trial import TrialConfig, TrialResult
+from vfil.model.ensemble import write_ensemble
 from vfil.presets import PRESETS, Preset, preset
 from vfil.processes import die_with_parent
 from vfil.render import watch_evaluation
@@ -84,6 +88,8 @@ class ReproduceConfig:
     label_noise: float | None = None
     """Label-input noise std (scaled) for both methods' training; None keeps each method's
     recipe (quick: 3.0 for VFIL, 1.0 for CFIL; 1.0 for both is the recipe before that)."""
+    ensemble: bool = False
+    """Also evaluate each method's ensemble of its ``train_seeds`` runs (needs K >= 2)."""
 
     def __post_init__(self) -> None:
         if self.preset not in PRESETS:
@@ -94,6 +100,11 @@ class ReproduceConfig:
             raise ValueError(f"train_seeds={self.train_seeds!r}: must be an integer >= 1")
         if self.train_seeds < 1:
             raise ValueError(f"train_seeds={self.train_seeds}: must be >= 1 (training seeds)")
+        if self.ensemble and self.train_seeds < 2:
+            raise ValueError(
+                f"ensemble with train_seeds={self.train_seeds}: an ensemble needs at least 2 "
+                "training seeds (--train-seeds K, K >= 2)"
+            )
         if self.bootstrap_resamples < 1:
             raise ValueError(f"bootstrap_resamples={self.bootstrap_resamples}: must be >= 1")
         if self.operator_pace not in PACES:
@@ -251,6 +262,7 @@ def reproduce(config: ReproduceConfig) -> Path:
     multi = config.train_seeds > 1
     seeds = [config.seed + i for i in range(config.train_seeds)]
     by_seed: dict[int, list[TrialResult]] = {}
+    members: dict[str, list[Path]] = {"vfil": [], "cfil": []}
     lag_cache = out / "eval" / "tracking_lag.json"
     for seed in seeds:
         chosen = {}
@@ -291,6 +303,8 @@ def reproduce(config: ReproduceConfig) -> Path:
                 )
                 chosen[method] = selections[key].selected
                 walls[f"select {key}"] = time.perf_counter() - t
+        for method, checkpoint in chosen.items():
+            members[method].append(checkpoint)
         t = time.perf_counter()
         sources = Sources(
             vfil_checkpoint=chosen["vfil"],
@@ -313,6 +327,10 @@ def reproduce(config: ReproduceConfig) -> Path:
         walls[stage + rest] = time.perf_counter() - t
     if multi:
         write_pooled(out / "eval", by_seed, config)
+    if config.ensemble:
+        t = time.perf_counter()
+        evaluate_ensembles(out, members, evaluation_plan, trial_config, config)
+        walls[f"evaluate the ensembles of {len(seeds)} seeds"] = time.perf_counter() - t
     t = time.perf_counter()
     first = out / "eval" / f"seed_{seeds[0]}" if multi else out / "eval"
     watched = watch_evaluation(first, by_seed[seeds[0]], trial_config)
@@ -323,11 +341,44 @@ def reproduce(config: ReproduceConfig) -> Path:
     )
 
 
+def evaluate_ensembles(
+    out: Path,
+    members: dict[str, list[Path]],
+    plan: EvaluationPlan,
+    trial_config: TrialConfig,
+    config: ReproduceConfig,
+) -> list[TrialResult]:
+    """``runs/<method>/ensemble/`` of each method's evaluated checkpoints, both evaluated
+    into ``eval/ensemble/`` on the plan's trial seeds (playback, which has no model, left
+    out)."""
+    ensembles = {
+        method: write_ensemble(out / "runs" / method / "ensemble", paths).parent
+        for method, paths in members.items()
+    }
+    plan = replace(plan, methods=tuple(m for m in plan.methods if m in ensembles))
+    sources = Sources(
+        vfil_checkpoint=ensembles["vfil"],
+        cfil_checkpoint=ensembles["cfil"],
+        dataset=out / "demos",
+        lag_cache=out / "eval" / "tracking_lag.json",
+    )
+    results, _ = run_evaluation(
+        out / "eval" / "ensemble",
+        plan,
+        sources,
+        trial_config,
+        workers=config.workers,
+        show_progress=config.show_progress,
+    )
+    return results
+
+
 def reproduce_command(out: Path, config: ReproduceConfig) -> str:
     """The ``vfil reproduce`` command line that makes this run again (every option that
     changes a result; --workers and --quiet change none)."""
     flags = f" --train-seeds {config.train_seeds}" if config.train_seeds > 1 else ""
     flags += " --select" if config.select else ""
+    flags += " --ensemble" if config.ensemble else ""
     if config.operator_pace != ReproduceConfig.operator_pace:
         flags += f" --operator-pace {config.operator_pace}"
     if config.feedback_passes is not None:
@@ -512,6 +563,28 @@ def _validation_lines(report: object) -> list[str]:
     return ["```", text.rstrip(), "```"]
 
 
+def _ensemble_lines(out: Path, config: ReproduceConfig) -> list[str]:
+    """The report's section on the ensembles (``--ensemble``): their table and plots."""
+    evaluation = out / "eval" / "ensemble"
+    if not (config.ensemble and (evaluation / "table.md").is_file()):
+        return []
+    lines = [
+        f"## The ensembles of the {config.train_seeds} training seeds",
+        "",
+        f"Each method's {config.train_seeds} evaluated checkpoints run as one policy (the mean "
+        "of their outputs; `runs/<method>/ensemble/`), on the same trial seeds as the table "
+        "above (`eval/ensemble/`).",
+        "",
+        (evaluation / "table.md").read_text(),
+        "",
+    ]
+    for method in ("vfil", "cfil"):
+        if (evaluation / f"frequencies_{method}.png").exists():
+            title = METHOD_TITLES[method]
+            lines += [f"![{title}, ensemble](eval/ensemble/frequencies_{method}.png)", ""]
+    return lines
+
+
 def _watch_lines(out: Path, watched: dict | None) -> list[str]:
     """The report's section of contact sheets (one success and one failure per method)."""
     if not watched:
@@ -565,6 +638,7 @@ def write_report(
         table,
         "The paper (real CRANE-X7 arms, 8 × 200 LSTM): VFIL 34/40 (85 %), CFIL 29/40 (73 %).",
         "",
+        *_ensemble_lines(out, config),
         "## Achieved against commanded frequency",
         "",
     ]
