@@ -803,7 +803,9 @@ def _add_runtime_options(parser: argparse.ArgumentParser) -> None:
         choices=GUARD_SCALINGS,
         help="fixed: the guard's bound is the same at every label; speed: VFIL's bound grows "
         "x max(1, f / the fastest demonstration's label), as its motion runs that much faster "
-        f"than any demonstration (default {DEFAULT_GUARD_SCALING})",
+        "than any demonstration; slow: VFIL's bound shrinks x min(1, f / the slowest "
+        "demonstration's label), as its motion runs that much slower (chosen far below the "
+        f"labels, docs/runtime.md) (default {DEFAULT_GUARD_SCALING})",
     )
 
 

@@ -540,11 +540,10 @@ def _runtime_line(settings: Path) -> str:
     within = f" within [1/{limit:g}, {limit:g}]" if limit else ""
     tempo = f", VFIL's tempo servo at gain {gain:g} on joint {joint}{within}" if gain else ""
     guard = runtime.get("offset_guard")
-    scaled = (
-        ", VFIL's scaled by its speed beyond the fastest demonstration"
-        if runtime.get("guard_scaling") == "speed"
-        else ""
-    )
+    scaled = {
+        "speed": ", VFIL's scaled by its speed beyond the fastest demonstration",
+        "slow": ", VFIL's scaled by its speed below the slowest demonstration",
+    }.get(runtime.get("guard_scaling"), "")
     bound = (
         f", offset guard {guard:g} x the demonstrated leader-follower offsets{scaled}"
         if guard

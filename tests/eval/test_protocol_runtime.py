@@ -12,7 +12,13 @@ import torch
 sys.path.insert(0, str(Path(__file__).parents[1] / "train"))  # the training tests' helpers
 from train_testing import SMALL_GRID, smoke_config, write_dataset
 
-from vfil.eval.protocol import Sources, demonstrated_offset_rad, guard_speed_factor, make_leader
+from vfil.eval.protocol import (
+    Sources,
+    demonstrated_offset_rad,
+    guard_slow_factor,
+    guard_speed_factor,
+    make_leader,
+)
 from vfil.eval.trial import TrialSpec
 from vfil.runtime.interpolation import DEFAULT_OFFSET_GUARD, DEFAULT_TEMPO_GAIN, RuntimeConfig
 from vfil.train import train
@@ -80,13 +86,38 @@ def test_speed_scaling_widens_vfils_bound_beyond_the_fastest_demonstration_only(
     np.testing.assert_array_equal(_leader(runs, "cfil", speed).offset_limit_rad, 2.0 * bound)
 
 
+def test_slow_scaling_narrows_vfils_bound_below_the_slowest_demonstration_only(runs) -> None:
+    """The default: VFIL's bound × min(1, f / f_slowest), so at 0.2 Hz half the fixed bound on
+    0.4–0.8 Hz data; at and above 0.4 Hz, and for CFIL, the fixed bound bit for bit."""
+    data = runs[0]  # labels 0.4, 0.6 and 0.8 Hz
+    assert RuntimeConfig().guard_scaling == "slow"
+    assert guard_slow_factor(0.2, data) == pytest.approx(0.5)
+    assert guard_slow_factor(0.1, data) == pytest.approx(0.25)
+    assert guard_slow_factor(0.4, data) == guard_slow_factor(1.4, data) == 1.0
+    bound = demonstrated_offset_rad(data)
+    slow = RuntimeConfig(lead=0.0, offset_guard=2.0)
+    np.testing.assert_allclose(
+        _leader(runs, "vfil", slow, f_label_hz=0.3).offset_limit_rad, 1.5 * bound
+    )
+    for f in (0.4, 0.6, 1.4):
+        leader = _leader(runs, "vfil", slow, f_label_hz=f)
+        np.testing.assert_array_equal(leader.offset_limit_rad, 2.0 * bound)
+    np.testing.assert_array_equal(
+        _leader(runs, "cfil", slow, f_label_hz=0.2).offset_limit_rad, 2.0 * bound
+    )
+    fixed = RuntimeConfig(lead=0.0, offset_guard=2.0, guard_scaling="fixed")
+    np.testing.assert_array_equal(
+        _leader(runs, "vfil", fixed, f_label_hz=0.2).offset_limit_rad, 2.0 * bound
+    )
+
+
 def test_the_tempo_limit_reaches_the_servo_and_bad_settings_are_refused(runs) -> None:
     leader = _leader(runs, "vfil", RuntimeConfig(lead=0.0, tempo_limit=1.6, tempo_first_gain=1))
     assert leader.tempo_limit == 1.6 and leader._tempo.limit == 1.6
     assert leader._tempo.first_gain == 1
     assert _leader(runs, "vfil", RuntimeConfig(lead=0.0))._tempo.first_gain is None
     assert RuntimeConfig().to_dict()["tempo_limit"] == 1.5
-    assert RuntimeConfig().to_dict()["guard_scaling"] == "fixed"
+    assert RuntimeConfig().to_dict()["guard_scaling"] == "slow"
     for bad in (1.0, 0.5, float("inf"), True):
         with pytest.raises(ValueError, match="tempo_limit"):
             RuntimeConfig(tempo_limit=bad)

@@ -7,6 +7,7 @@ method, so methods are compared on the same scenes.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -158,21 +159,22 @@ _POLICIES: dict[str, tuple[StepPolicy | EnsemblePolicy, Checkpoint]] = {}
 _DEMONSTRATED: dict[str, tuple[np.ndarray, float]] = {}
 
 
-def _demonstrated(dataset: Path) -> tuple[np.ndarray, float]:
+def _demonstrated(dataset: Path) -> tuple[np.ndarray, float, float]:
     """The largest |θ_leader − θ_follower| (rad) per joint over every demonstration of
-    ``dataset`` and the fastest demonstration's label (Hz), read in one pass (cached per
-    process)."""
+    ``dataset`` and the fastest and slowest demonstrations' labels (Hz), read in one pass
+    (cached per process)."""
     key = str(dataset)
     if key not in _DEMONSTRATED:
         largest = np.zeros(N_JOINTS)
-        fastest = 0.0
+        fastest, slowest = 0.0, math.inf
         for episode in iter_dataset(dataset):
             offset = np.abs(np.asarray(episode.leader_theta) - np.asarray(episode.follower_theta))
             np.maximum(largest, offset.max(axis=0), out=largest)
             fastest = max(fastest, episode.meta.f_label_hz)
+            slowest = min(slowest, episode.meta.f_label_hz)
         if not (largest > 0).all():
             raise ValueError(f"{dataset}: a joint's leader never left its follower: no bound")
-        _DEMONSTRATED[key] = (largest, fastest)
+        _DEMONSTRATED[key] = (largest, fastest, slowest)
     return _DEMONSTRATED[key]
 
 
@@ -186,6 +188,24 @@ def guard_speed_factor(f_label_hz: float, dataset: Path) -> float:
     """max(1, f / f_fastest): how much faster than the fastest demonstration of ``dataset``
     VFIL's motion runs at the label f (Hz), the factor of the ``speed`` guard scaling."""
     return max(1.0, f_label_hz / _demonstrated(dataset)[1])
+
+
+def guard_slow_factor(f_label_hz: float, dataset: Path) -> float:
+    """min(1, f / f_slowest): how much slower than the slowest demonstration of ``dataset``
+    VFIL's motion runs at the label f (Hz), the factor of the ``slow`` guard scaling."""
+    return min(1.0, f_label_hz / _demonstrated(dataset)[2])
+
+
+def guard_factor(scaling: str, method: str, f_label_hz: float, dataset: Path) -> float:
+    """The factor on the offset guard's bound of ``scaling`` for ``method`` at the label f
+    (Hz): 1 for ``fixed`` and for CFIL, whose motion keeps the demonstrations' speed."""
+    if method != "vfil" or scaling == "fixed":
+        return 1.0
+    if scaling == "speed":
+        return guard_speed_factor(f_label_hz, dataset)
+    if scaling == "slow":
+        return guard_slow_factor(f_label_hz, dataset)
+    raise ValueError(f"guard scaling {scaling!r}: expected fixed, speed or slow")
 
 
 def _policy(path: Path) -> tuple[StepPolicy | EnsemblePolicy, Checkpoint]:
@@ -240,8 +260,11 @@ def make_leader(
         if sources.dataset is None:
             raise ValueError("the offset guard is bounded by the demonstrations: give --data DIR")
         offset_limit = sources.runtime.offset_guard * demonstrated_offset_rad(sources.dataset)
-        if sources.runtime.guard_scaling == "speed" and spec.method == "vfil":
-            offset_limit = offset_limit * guard_speed_factor(spec.f_label_hz, sources.dataset)
+        factor = guard_factor(
+            sources.runtime.guard_scaling, spec.method, spec.f_label_hz, sources.dataset
+        )
+        if factor != 1.0:
+            offset_limit = offset_limit * factor
     label_range = None
     if sources.runtime.label_input == "clamped":
         labels = training_labels_hz(checkpoint)

@@ -40,6 +40,8 @@ Offset guard (``offset_guard`` K; 0 = off). After the interpolation and lead, th
 kept within K × the largest leader–follower offset of the demonstrations of the follower's
 measured θ, joint by joint (ω and τ stay the model's): a model that commands a pose inside the
 board, which no leader of the demonstrations did, presses the follower into it and stalls.
+``guard_scaling`` ``slow`` (the default) shrinks VFIL's bound × f / f_slowest below the slowest
+demonstrated label, where its motion runs slower than any leader's did.
 
 Both are on by default in an evaluation (K = 1, gain 0.5; chosen at the training labels,
 docs/runtime.md); :class:`~vfil.runtime.leaders.ModelLeader` alone has neither unless asked.
@@ -79,11 +81,13 @@ DEFAULT_LABEL_INPUT: LabelInput = "commanded"
 DEFAULT_OFFSET_GUARD = 1.0
 #: VFIL's tempo servo gain, chosen likewise (0 = the paper's clock at f).
 DEFAULT_TEMPO_GAIN = 0.5
-GuardScaling = Literal["fixed", "speed"]
-GUARD_SCALINGS: tuple[str, ...] = ("fixed", "speed")
+GuardScaling = Literal["fixed", "speed", "slow"]
+GUARD_SCALINGS: tuple[str, ...] = ("fixed", "speed", "slow")
 #: ``fixed``: the demonstrations' offsets at every label. ``speed``: VFIL's bound grows with
-#: its commanded speed beyond the fastest demonstration (× max(1, f / f_fastest)).
-DEFAULT_GUARD_SCALING: GuardScaling = "fixed"
+#: its commanded speed beyond the fastest demonstration (× max(1, f / f_fastest)). ``slow``:
+#: VFIL's bound shrinks with its commanded speed below the slowest demonstration
+#: (× min(1, f / f_slowest)); chosen by a probe far below the labels (docs/runtime.md).
+DEFAULT_GUARD_SCALING: GuardScaling = "slow"
 
 
 @dataclass(frozen=True)
