@@ -233,13 +233,14 @@ def bench_size(name: str, args: argparse.Namespace) -> list[tuple[str, str, floa
         prep_only.prepare()
 
     nn_lstm = make_nn_lstm_step(model, scaler)
-    ensembles = []
-    for _ in range(2):  # one stepped in full, one prepared between its steps
+
+    def make_ensemble() -> EnsemblePolicy:
         members = []
         for k in range(args.ensemble):
             torch.manual_seed(1 + k)
             members.append(StepPolicy(F2FL(cfg).eval(), scaler))
-        ensembles.append(EnsemblePolicy(members) if members else None)
+        return EnsemblePolicy(members)
+
     variants = {
         "ours: full step (no prepare)": Variant(full.step),
         "ours: prepared step (latency)": Variant(prepared.step, setup=prepare),
@@ -250,8 +251,8 @@ def bench_size(name: str, args: argparse.Namespace) -> list[tuple[str, str, floa
         "GEMV floor, full (L fused)": Variant(make_gemv_floor(cfg, fused=True)),
         "GEMV floor, prepared (L W_ih)": Variant(make_gemv_floor(cfg, fused=False)),
     }
-    if args.ensemble:
-        whole, ready = ensembles
+    if args.ensemble:  # one stepped in full, one prepared between its steps
+        whole, ready = make_ensemble(), make_ensemble()
         variants[f"ensemble of {args.ensemble}: full step"] = Variant(whole.step)
         variants[f"ensemble of {args.ensemble}: prepared"] = Variant(
             ready.step, setup=lambda _: ready.prepare()

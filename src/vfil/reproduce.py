@@ -329,7 +329,7 @@ def reproduce(config: ReproduceConfig) -> Path:
         write_pooled(out / "eval", by_seed, config)
     if config.ensemble:
         t = time.perf_counter()
-        evaluate_ensembles(out, members, evaluation_plan, trial_config, config)
+        evaluate_ensembles(out, members, evaluation_plan, trial_config, config, demos, lag_cache)
         walls[f"evaluate the ensembles of {len(seeds)} seeds"] = time.perf_counter() - t
     t = time.perf_counter()
     first = out / "eval" / f"seed_{seeds[0]}" if multi else out / "eval"
@@ -347,10 +347,12 @@ def evaluate_ensembles(
     plan: EvaluationPlan,
     trial_config: TrialConfig,
     config: ReproduceConfig,
+    demos: Path,
+    lag_cache: Path,
 ) -> list[TrialResult]:
     """``runs/<method>/ensemble/`` of each method's evaluated checkpoints, both evaluated
-    into ``eval/ensemble/`` on the plan's trial seeds (playback, which has no model, left
-    out)."""
+    into ``eval/ensemble/`` on the plan's trial seeds with the per-seed evaluations' data and
+    measured leads (playback, which has no model, left out)."""
     ensembles = {
         method: write_ensemble(out / "runs" / method / "ensemble", paths).parent
         for method, paths in members.items()
@@ -359,8 +361,8 @@ def evaluate_ensembles(
     sources = Sources(
         vfil_checkpoint=ensembles["vfil"],
         cfil_checkpoint=ensembles["cfil"],
-        dataset=out / "demos",
-        lag_cache=out / "eval" / "tracking_lag.json",
+        dataset=demos,
+        lag_cache=lag_cache,
     )
     results, _ = run_evaluation(
         out / "eval" / "ensemble",

@@ -156,7 +156,7 @@ def _measure_lead(
 
 
 _POLICIES: dict[str, tuple[StepPolicy | EnsemblePolicy, Checkpoint]] = {}
-_DEMONSTRATED: dict[str, tuple[np.ndarray, float]] = {}
+_DEMONSTRATED: dict[str, tuple[np.ndarray, float, float]] = {}
 
 
 def _demonstrated(dataset: Path) -> tuple[np.ndarray, float, float]:
@@ -260,11 +260,10 @@ def make_leader(
         if sources.dataset is None:
             raise ValueError("the offset guard is bounded by the demonstrations: give --data DIR")
         offset_limit = sources.runtime.offset_guard * demonstrated_offset_rad(sources.dataset)
-        factor = guard_factor(
+        # × 1.0 is exact: at a factor of 1 the bound is the fixed one bit for bit.
+        offset_limit = offset_limit * guard_factor(
             sources.runtime.guard_scaling, spec.method, spec.f_label_hz, sources.dataset
         )
-        if factor != 1.0:
-            offset_limit = offset_limit * factor
     label_range = None
     if sources.runtime.label_input == "clamped":
         labels = training_labels_hz(checkpoint)

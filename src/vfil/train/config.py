@@ -308,8 +308,9 @@ not on the default ones (VFIL 20/36 against 22, CFIL 18/36 against 23, training 
 so they stay an option (``--feedback-passes 4``); they cost 11 % more of a timed ``reproduce``
 (docs/training.md). Quick VFIL's label noise 3.0 (scaled; the preset's 1.0 stays CFIL's): chosen
 by a probe of the label-edge models far beyond their labels (1.3, 1.75, 1.05 and 0.32 Hz, trial
-seed 1000): VFIL 217/240 against 172/240 over three training seeds, CFIL 70/80 against 73/80 on
-one (docs/training.md, "Label noise far beyond the labels")."""
+seed 1000): VFIL 217/240 against 172/240 over three training seeds; by the same three-seed rule
+CFIL keeps 1.0, 233/240 against 214/240 with 3.0 (docs/training.md, "Label noise far beyond the
+labels" and "CFIL's label noise on three seeds too")."""
 
 
 def learning_rate_at(config: TrainConfig, epoch: int) -> float:
