@@ -1,9 +1,12 @@
 """One protocol trial again, with the model's label input set to other values (the clock, the
 ω scaling and the lead stay the commanded label's): what the label input does to the motion.
 
-usage: python scripts/label_replay.py EVAL_DIR TRIAL [LABEL ...]
+usage: python scripts/label_replay.py EVAL_DIR TRIAL [LABEL ...] [--set FIELD=VALUE ...]
 EVAL_DIR is one evaluation (its settings.json names the checkpoints, the data and the measured
 leads), TRIAL a trial's name such as vfil_h10_f1.4_t1. Without LABEL, the commanded label only.
+Each --set replaces one field of the recorded RuntimeConfig in every run but the first (e.g.
+--set tempo_gain=0 for the paper's clock, --set offset_guard=0.5); values are read as JSON,
+else as text.
 Prints per run: the achieved frequency, the reason, the follower's peak servo torque as a
 fraction of its limit and the spread (std, rad) of commanded and measured angles of j1 and j6
 over the second half of the trial. The first run must reproduce the record in results.json.
@@ -24,7 +27,10 @@ from vfil.runtime.interpolation import RuntimeConfig
 def main() -> None:
     if len(sys.argv) < 3:
         raise SystemExit(__doc__)
-    root, name = Path(sys.argv[1]), sys.argv[2]
+    args, changes = _split_changes(sys.argv[1:])
+    if len(args) < 2:
+        raise SystemExit(__doc__)
+    root, name = Path(args[0]), args[1]
     settings = json.loads((root / "settings.json").read_text())
     src, plan_doc = settings["sources"], settings["plan"]
     plan = EvaluationPlan(
@@ -50,8 +56,12 @@ def main() -> None:
     )
     print(f"{name}: recorded {record['achieved_frequency_hz']} Hz, {record['reason']}")
     config = TrialConfig()
-    for label in [None] + [float(v) for v in sys.argv[3:]]:
-        leader = make_leader(spec, sources, config.rig.sim.control_period_s, config)
+    changed = dataclasses.replace(sources, runtime=dataclasses.replace(sources.runtime, **changes))
+    runs = [(None, sources)] + [(float(v), changed) for v in args[2:]]
+    if changes and len(runs) == 1:
+        runs.append((None, changed))
+    for label, run_sources in runs:
+        leader = make_leader(spec, run_sources, config.rig.sim.control_period_s, config)
         if label is not None:
             leader = dataclasses.replace(leader, label_range_hz=(label, label))
         logged = _Logged(leader)
@@ -59,12 +69,31 @@ def main() -> None:
         cmd, theta, tau = (np.array(v) for v in (logged.cmd, logged.theta, logged.tau))
         half = slice(len(theta) // 2, None)
         peak = (np.abs(tau[half]).max(axis=0) / logged.limits).max()
+        what = "" if run_sources is sources else f" {changes}"
         print(
-            f"  label input {leader.label_input_hz:g} Hz: {result.achieved_frequency_hz} Hz, "
+            f"  label input {leader.label_input_hz:g} Hz{what}: {result.achieved_frequency_hz} Hz, "
             f"{result.reason or 'success'}; peak servo torque {peak:.2f} of its limit; std "
             f"commanded/measured j1 {cmd[half, 0].std():.3f}/{theta[half, 0].std():.3f}, j6 "
             f"{cmd[half, 5].std():.3f}/{theta[half, 5].std():.3f} rad"
         )
+
+
+def _split_changes(argv: list[str]) -> tuple[list[str], dict[str, object]]:
+    """Positional arguments, and the RuntimeConfig fields each ``--set FIELD=VALUE`` replaces."""
+    args, changes = [], {}
+    items = iter(argv)
+    for item in items:
+        if item != "--set":
+            args.append(item)
+            continue
+        field, sep, value = next(items, "").partition("=")
+        if not sep or field not in {f.name for f in dataclasses.fields(RuntimeConfig)}:
+            raise SystemExit(f"--set expects FIELD=VALUE with a RuntimeConfig field, got {field!r}")
+        try:
+            changes[field] = json.loads(value)
+        except ValueError:
+            changes[field] = value
+    return args, changes
 
 
 class _Logged:

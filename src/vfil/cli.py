@@ -776,7 +776,8 @@ def _add_runtime_options(parser: argparse.ArgumentParser) -> None:
         default=DEFAULT_TEMPO_LIMIT,
         metavar="G",
         help="the tempo servo's clock gain stays within [1/G, G] (G > 1; default "
-        f"{DEFAULT_TEMPO_LIMIT:g}: the model runs at most 50 %% off its normalized time)",
+        f"{DEFAULT_TEMPO_LIMIT:g}: the model runs at most twice or half as fast as its normalized "
+        "time; chosen on label-edge models 2.5 x beyond their labels, docs/runtime.md)",
     )
     parser.add_argument(
         "--tempo-first-gain",

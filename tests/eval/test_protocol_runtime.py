@@ -116,7 +116,7 @@ def test_the_tempo_limit_reaches_the_servo_and_bad_settings_are_refused(runs) ->
     assert leader.tempo_limit == 1.6 and leader._tempo.limit == 1.6
     assert leader._tempo.first_gain == 1
     assert _leader(runs, "vfil", RuntimeConfig(lead=0.0))._tempo.first_gain is None
-    assert RuntimeConfig().to_dict()["tempo_limit"] == 1.5
+    assert RuntimeConfig().to_dict()["tempo_limit"] == 2.0
     assert RuntimeConfig().to_dict()["guard_scaling"] == "slow"
     for bad in (1.0, 0.5, float("inf"), True):
         with pytest.raises(ValueError, match="tempo_limit"):

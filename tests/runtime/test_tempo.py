@@ -84,9 +84,9 @@ def test_implausible_periods_are_ignored_and_g_is_bounded() -> None:
     bounded = TempoServo(1.0, 1.0, TS, limit=1.2)
     feed(bounded, stroke(0.7, 10_000))
     assert bounded.g == pytest.approx(1.2)
-    default = TempoServo(1.0, 1.0, TS)  # a stroke 1.67 x too slow: the default bound, 1.5, holds
+    default = TempoServo(1.0, 1.0, TS)  # a stroke 1.67 x too slow, whatever g: the bound, 2, holds
     feed(default, stroke(0.6, 10_000))
-    assert default.limit == 1.5 and default.g == pytest.approx(1.5)
+    assert default.limit == 2.0 and default.g == pytest.approx(2.0)
     with pytest.raises(ValueError):
         TempoServo(1.0, 0.0, TS)
     with pytest.raises(ValueError):

@@ -39,11 +39,12 @@ DEFAULT_TEMPO_JOINT = 0
 DEFAULT_TEMPO_HYSTERESIS_RAD = 0.1
 """Schmitt band (rad): 40 % of the base yaw's peak-to-peak stroke while wiping (≈ 0.25 rad),
 above its swings while approaching and grasping (≤ 0.07 rad), which must not move the clock."""
-DEFAULT_TEMPO_LIMIT = 1.5
-"""g stays within [1/limit, limit]: the model runs at most 50 % off the normalized time it was
-trained in. 1.25 (the first bound) was reached from 1.4 Hz on in the sweeps; at 2.2 x beyond
-their fastest label the label-edge models needed more (29/40 both, 27 against 20 within ±5 %;
-docs/runtime.md, "The servo's limit")."""
+DEFAULT_TEMPO_LIMIT = 2.0
+"""g stays within [1/limit, limit]: the model runs at most twice as fast or half as fast as the
+normalized time it was trained in. 1.25 (the first bound) was reached from 1.4 Hz on in the
+sweeps, 1.5 (the second) from 1.5 Hz on; at 2.5 x beyond their fastest label the label-edge
+models with 2.0 kept 106 of 120 trials within ±5 % against 82 with 1.5, 110 against 109
+successes (docs/runtime.md, "The servo's limit")."""
 
 
 @dataclass
