@@ -8,8 +8,9 @@ run, interleaved, best of ``--repeats``; the budget for interpolation is 5 µs p
 The follower's base yaw strokes at 0.95 f (the other joints still), so that the rows with the
 tempo servo (``tempo 0.5``: ``--tempo-servo 0.5``) time its turning points and retime the clock
 twice a period, as in a trial that runs 5 % slow; ``guard`` rows add the offset guard (the
-command's angles kept within a bound of the follower's, ``--offset-guard``), the evaluation's
-defaults being ``ramp``, the lead, tempo 0.5 and the guard.
+command's angles kept within a bound of the follower's, ``--offset-guard``), ``release`` rows
+the guard with its release (``--guard-release 1``), the evaluation's defaults being ``ramp``,
+the lead, tempo 0.5 and the guard.
 """
 
 from __future__ import annotations
@@ -61,7 +62,7 @@ def _time(
     followers: list[JointState],
     lead_s: float,
     tempo_gain: float,
-    guard: bool,
+    guard: str,
 ) -> float:
     leader = ModelLeader(
         FreeModel(),
@@ -70,7 +71,8 @@ def _time(
         interpolation=mode,
         lead_s=lead_s,
         tempo_gain=tempo_gain,
-        offset_limit_rad=_GUARD if guard else None,
+        offset_limit_rad=None if guard == "off" else _GUARD,
+        guard_release_s=1.0 if guard == "release" else 0.0,
     )
     leader.start(followers[0])
     command = leader.command
@@ -90,9 +92,9 @@ def main() -> None:
     args = parser.parse_args()
     steps = round(args.seconds / 0.002)
     followers = _followers(args.frequency, steps)
-    best = {(m, lead, 0.0, False): np.inf for m in INTERPOLATIONS for lead in (0.0, args.lead)}
-    best |= {(m, args.lead, 0.5, False): np.inf for m in INTERPOLATIONS}
-    best |= {(m, args.lead, 0.5, True): np.inf for m in INTERPOLATIONS}
+    best = {(m, lead, 0.0, "off"): np.inf for m in INTERPOLATIONS for lead in (0.0, args.lead)}
+    for guard in ("off", "on", "release"):
+        best |= {(m, args.lead, 0.5, guard): np.inf for m in INTERPOLATIONS}
     for _ in range(args.repeats):
         for key in best:
             best[key] = min(best[key], _time(key[0], args.frequency, followers, *key[1:]))
@@ -101,14 +103,14 @@ def main() -> None:
         f"numpy {np.__version__}; {steps} control steps at {args.frequency:g} Hz, "
         f"best of {args.repeats}"
     )
-    hold = best[("hold", 0.0, 0.0, False)]
+    hold = best[("hold", 0.0, 0.0, "off")]
     print(
-        f"{'mode':<12} {'lead (ms)':>9} {'tempo':>6} {'guard':>6} {'µs/step':>9} {'over hold':>10}"
+        f"{'mode':<12} {'lead (ms)':>9} {'tempo':>6} {'guard':>8} {'µs/step':>9} {'over hold':>10}"
     )
     for (mode, lead, gain, guard), t in best.items():
         tempo = f"{gain:g}" if gain else "off"
         print(
-            f"{mode:<12} {lead * 1e3:>9.1f} {tempo:>6} {'on' if guard else 'off':>6} "
+            f"{mode:<12} {lead * 1e3:>9.1f} {tempo:>6} {guard:>8} "
             f"{t * 1e6:>9.2f} {(t - hold) * 1e6:>+10.2f}"
         )
 

@@ -9,7 +9,9 @@ Each --set replaces one field of the recorded RuntimeConfig in every run but the
 else as text.
 Prints per run: the achieved frequency, the reason, the follower's peak servo torque as a
 fraction of its limit and the spread (std, rad) of commanded and measured angles of j1 and j6
-over the second half of the trial. The first run must reproduce the record in results.json.
+over the second half of the trial; with the offset guard on, the longest half stroke of the base
+yaw (or the stretch after its last turning point) and how much of it the guard held the base
+yaw's command at its bound: a stall. The first run must reproduce the record in results.json.
 """
 
 import dataclasses
@@ -22,6 +24,7 @@ import numpy as np
 from vfil.eval.protocol import EvaluationPlan, Sources, make_leader
 from vfil.eval.trial import TrialConfig, run_trial
 from vfil.runtime.interpolation import RuntimeConfig
+from vfil.runtime.tempo import TempoServo
 
 
 def main() -> None:
@@ -76,6 +79,39 @@ def main() -> None:
             f"commanded/measured j1 {cmd[half, 0].std():.3f}/{theta[half, 0].std():.3f}, j6 "
             f"{cmd[half, 5].std():.3f}/{theta[half, 5].std():.3f} rad"
         )
+        bound = getattr(leader, "offset_limit_rad", None)
+        if bound is not None:
+            ts = config.rig.sim.control_period_s
+            print("    " + _longest_half_stroke(cmd, theta, tau, bound, ts, spec.f_label_hz))
+
+
+def _longest_half_stroke(
+    cmd: np.ndarray, theta: np.ndarray, tau: np.ndarray, bound: np.ndarray, ts: float, f: float
+) -> str:
+    """The longest time between two turning points of the base yaw (the tempo servo's Schmitt
+    trigger, band 0.1 rad), or from the last one to the trial's end, and what the guard did in
+    it: a stall shows the command held at the bound one way while the follower's torque pushes
+    the other."""
+    servo = TempoServo(f, 0.5, ts)
+    turns = []
+    for k, angle in enumerate(theta[:, 0]):
+        before = servo.turns
+        servo.observe(k, float(angle))
+        if servo.turns != before:
+            turns.append(k)
+    if not turns:
+        return "the base yaw never turned (no stroke)"
+    turns.append(len(theta))  # the stretch after the last turning point counts too
+    i = int(np.argmax(np.diff(turns)))
+    a, b = turns[i], turns[i + 1]
+    offset = cmd[a:b, 0] - theta[a:b, 0]
+    held = np.abs(offset) >= 0.999 * float(np.asarray(bound)[0])
+    return (
+        f"longest half stroke {a * ts:.2f}-{b * ts:.2f} s{' (the end)' if b == len(theta) else ''}"
+        f" ({(b - a) * ts * 2 * f:.1f} x 1/(2f)): "
+        f"base yaw's command at the guard's bound in {100 * held.mean():.0f} % of it, mean offset "
+        f"{offset.mean():+.4f} rad, mean applied torque {tau[a:b, 0].mean():+.3f} N·m"
+    )
 
 
 def _split_changes(argv: list[str]) -> tuple[list[str], dict[str, object]]:

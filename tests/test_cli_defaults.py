@@ -61,6 +61,7 @@ CASES = [
     ("evaluate", "tempo_first_gain", float, RUNTIME.tempo_first_gain),
     ("evaluate", "offset_guard", float, RUNTIME.offset_guard),
     ("evaluate", "guard_scaling", str, RUNTIME.guard_scaling),
+    ("evaluate", "guard_release", float, RUNTIME.guard_release_s),
     ("sweep", "seed", int, EVALUATION.seed),
     ("select", "trials", int, SELECTION.trials),
     ("select", "probe_seed", int, SELECTION.probe_seed),

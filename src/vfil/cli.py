@@ -682,6 +682,7 @@ def _add_runtime_options(parser: argparse.ArgumentParser) -> None:
     """--interpolation, --lead, --velocity-reference, --label-input, --adapt-lead, the tempo
     servo's and the offset guard's options: how the runtime delivers the model."""
     from vfil.runtime.interpolation import (
+        DEFAULT_GUARD_RELEASE_S,
         DEFAULT_GUARD_SCALING,
         DEFAULT_INTERPOLATION,
         DEFAULT_LABEL_INPUT,
@@ -808,6 +809,17 @@ def _add_runtime_options(parser: argparse.ArgumentParser) -> None:
         "demonstration's label), as its motion runs that much slower (chosen far below the "
         f"labels, docs/runtime.md) (default {DEFAULT_GUARD_SCALING})",
     )
+    parser.add_argument(
+        "--guard-release",
+        type=float,
+        default=DEFAULT_GUARD_RELEASE_S,
+        metavar="S",
+        help="VFIL below the slowest demonstrated label only: a joint whose command the offset "
+        "guard held at its bound for more than half of about the last S seconds gets a narrower "
+        "bound, down to 10 %% when always held, so that a stall (the command pushing on at the "
+        "end of a stroke while the follower turns) gives way; default "
+        f"{DEFAULT_GUARD_RELEASE_S:g} (0: off; docs/runtime.md)",
+    )
 
 
 def _runtime_from_args(args: argparse.Namespace):  # -> RuntimeConfig
@@ -827,6 +839,7 @@ def _runtime_from_args(args: argparse.Namespace):  # -> RuntimeConfig
         tempo_first_gain=args.tempo_first_gain,
         offset_guard=args.offset_guard,
         guard_scaling=args.guard_scaling,
+        guard_release_s=args.guard_release,
     )
 
 

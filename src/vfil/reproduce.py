@@ -546,8 +546,14 @@ def _runtime_line(settings: Path) -> str:
         "speed": ", VFIL's scaled by its speed beyond the fastest demonstration",
         "slow": ", VFIL's scaled by its speed below the slowest demonstration",
     }.get(runtime.get("guard_scaling"), "")
+    release = runtime.get("guard_release_s")
+    released = (
+        f", below it released over {release:g} s where a joint is held at its bound"
+        if release
+        else ""
+    )
     bound = (
-        f", offset guard {guard:g} x the demonstrated leader-follower offsets{scaled}"
+        f", offset guard {guard:g} x the demonstrated leader-follower offsets{scaled}{released}"
         if guard
         else ", no offset guard"
     )

@@ -123,3 +123,20 @@ def test_the_tempo_limit_reaches_the_servo_and_bad_settings_are_refused(runs) ->
             RuntimeConfig(tempo_limit=bad)
     with pytest.raises(ValueError, match="guard_scaling"):
         RuntimeConfig(guard_scaling="label")
+
+
+def test_the_guard_release_reaches_vfil_below_the_slowest_label_alone(runs) -> None:
+    runtime = RuntimeConfig(lead=0.0)
+    assert runtime.guard_release_s == 1.0 and runtime.to_dict()["guard_release_s"] == 1.0
+    for f, expected in ((0.2, 1.0), (0.39, 1.0), (0.4, 0.0), (0.6, 0.0), (1.4, 0.0)):
+        vfil = _leader(runs, "vfil", runtime, f_label_hz=f)  # data labelled 0.4-0.8 Hz
+        assert vfil.guard_release_s == expected
+        assert vfil._release_rate == (pytest.approx(0.002) if expected else 0.0)
+        assert _leader(runs, "cfil", runtime, f_label_hz=f).guard_release_s == 0.0
+    unguarded = RuntimeConfig(lead=0.0, offset_guard=0, guard_release_s=1)
+    assert _leader(runs, "vfil", unguarded, f_label_hz=0.2).guard_release_s == 0.0
+    off = RuntimeConfig(lead=0.0, guard_release_s=0.0)
+    assert _leader(runs, "vfil", off, f_label_hz=0.2).guard_release_s == 0.0
+    for bad in (-1.0, float("nan"), float("inf"), True):
+        with pytest.raises(ValueError, match="guard_release_s"):
+            RuntimeConfig(guard_release_s=bad)

@@ -262,3 +262,34 @@ def test_a_run_that_did_not_finish_is_never_a_success_whatever_its_trace_says():
     assert verdict(measured, fault) == (False, False, "model fault")
     raised = _stats("t=1.000 s: RuntimeError: boom", stopped="exception")
     assert verdict(measured, raised) == (False, False, "model fault")
+
+
+def test_a_trial_the_supervisor_stops_is_recorded_as_stopped_with_the_trace_that_ran():
+    # The base yaw commanded toward and past its range at 4.4 rad/s: the supervisor holds the
+    # last safe command, then stops the trial. Its record and trace are what ran, not a crash
+    # on the samples never recorded.
+    from vfil.eval.trial import TrialSpec, run_trial
+    from vfil.runtime.leaders import PlaybackLeader
+
+    class Runaway:
+        def start(self, follower):
+            t = np.arange(5000)[:, None] / 500.0
+            velocity = np.zeros(7)
+            velocity[0] = 4.4
+            theta = np.asarray(follower.theta, dtype=float) + t * velocity
+            omega = np.broadcast_to(velocity, theta.shape).copy()
+            self.inner = PlaybackLeader(theta, omega, np.zeros_like(theta), 500.0, 0.6)
+
+        def command(self, k, follower):
+            return self.inner.command(k, follower)
+
+        def close(self):
+            pass
+
+    config = TrialConfig(duration_s=4.0)
+    result, trace = run_trial(TrialSpec("playback", 0.10, 0.6, 0, 7), Runaway(), config)
+    assert result.reason == "supervisor stop" and not result.success
+    ran = round(trace.duration_s * 500)
+    assert 0 < ran < 2000 and len(trace.felt_gap_m) == len(trace.contact) == ran
+    assert np.isfinite(trace.felt_gap_m).all() and np.isfinite(trace.gripper_rad).all()
+    assert len(trace.time_s) == -(-ran // 5) and trace.time_s[-1] <= trace.duration_s

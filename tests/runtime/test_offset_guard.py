@@ -82,3 +82,67 @@ def test_the_compiled_guard_gives_the_numpy_bits() -> None:
         assert _offset_guard(command, follower, limit, b) == clipped
         np.testing.assert_array_equal(a, b)
         assert clipped == bool((np.abs(command - follower) > limit).any())
+
+
+class PushingSome(Pushing):
+    """Joints 0-3 pushed 0.2 rad beyond the follower, joints 4-6 commanded where it is."""
+
+    def step(self, x: np.ndarray) -> np.ndarray:
+        y = super().step(x)
+        y[25:28] = x[4:7]
+        return y
+
+
+def test_the_release_narrows_the_bound_of_a_joint_held_at_it_and_resets_each_trial() -> None:
+    limit = np.linspace(0.01, 0.07, 7)
+    leader = ModelLeader(
+        PushingSome(),
+        "vfil",
+        0.6,
+        interpolation="hold",
+        offset_limit_rad=limit,
+        guard_release_s=0.1,
+    )
+    leader.start(still(0))
+    offsets = []
+    for k in range(1000):  # 2 s: twenty time constants
+        offsets.append(leader.command(k, still(k)).theta - still(k).theta)
+    offsets = np.array(offsets)
+    first = leader.model_step_control_steps[1]
+    # Held from its first output on: the full bound until held for half the recent time...
+    np.testing.assert_allclose(offsets[first + 1, :4], limit[:4], rtol=1e-12)
+    # ... then narrower, down to 10 % of it (h -> 1), never below.
+    np.testing.assert_allclose(offsets[-1, :4], 0.1 * limit[:4], rtol=1e-6)
+    assert (offsets[first + 1 :, :4] >= 0.1 * limit[:4] - 1e-15).all()
+    assert (np.diff(offsets[first + 1 :, :4], axis=0) <= 1e-15).all()  # it only narrows here
+    np.testing.assert_array_equal(offsets[:, 4:], 0.0)  # where it is: never held, never moved
+    np.testing.assert_array_equal(leader._held[4:], 0.0)
+    leader.start(still(0))  # a new trial starts with the full bound again
+    np.testing.assert_array_equal(leader._held, 0.0)
+
+
+def test_a_bad_release_is_refused() -> None:
+    for bad in (-0.1, float("nan")):
+        with pytest.raises(ValueError, match="guard_release_s"):
+            ModelLeader(
+                Pushing(), "vfil", 0.6, offset_limit_rad=np.full(7, 0.01), guard_release_s=bad
+            )
+    with pytest.raises(ValueError, match="guard_release_s"):
+        ModelLeader(Pushing(), "vfil", 0.6, guard_release_s=1.0)  # no guard to release
+
+
+def test_the_compiled_release_gives_the_numpy_bits() -> None:
+    from vfil.runtime.kernels import _offset_guard_release, offset_guard_release_numpy
+
+    rng = np.random.default_rng(4)
+    limit = rng.uniform(0.001, 0.02, 7)
+    held_a, held_b = np.zeros(7), np.zeros(7)
+    for k in range(2000):
+        follower = rng.normal(size=7)
+        command = follower + rng.normal(scale=(0.001, 0.03)[k // 500 % 2], size=7)
+        a, b = np.empty(7), np.empty(7)
+        clipped = offset_guard_release_numpy(command, follower, limit, held_a, 0.01, a)
+        assert _offset_guard_release(command, follower, limit, held_b, 0.01, b) == clipped
+        np.testing.assert_array_equal(a, b)
+        np.testing.assert_array_equal(held_a, held_b)
+    assert held_a.min() > 0 and held_a.max() < 1

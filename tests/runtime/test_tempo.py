@@ -62,7 +62,9 @@ def test_on_tempo_keeps_g_at_one_and_noise_inside_the_band_is_no_turning_point()
     servo = TempoServo(0.6, 0.5, TS)
     angles = stroke(0.6, 10_000) + rng.uniform(-0.012, 0.012, 10_000)  # band 0.1 rad
     feed(servo, angles)
-    # 12 cycles: 23-24 turning points, 21-22 periods, none spurious.
+    # 12 cycles: 23-24 turning points, 21-22 periods (the first of each kind starts none),
+    # none spurious.
+    assert 23 <= servo.turns <= 24 and servo.turns == servo.periods + 2
     assert 20 <= servo.periods <= 22
     assert servo.g == pytest.approx(1.0, abs=0.01)
     noisy = TempoServo(0.6, 0.5, TS, hysteresis_rad=0.002)  # a band inside the noise
@@ -74,7 +76,7 @@ def test_swings_smaller_than_the_band_never_move_the_clock() -> None:
     # The approach and grasp swing the base yaw by <= 0.07 rad peak to peak, at any rhythm.
     servo = TempoServo(1.0, 0.5, TS)
     feed(servo, stroke(1.3, 10_000, amplitude=0.035))
-    assert servo.periods == servo.ignored == 0 and servo.g == 1.0
+    assert servo.periods == servo.ignored == servo.turns == 0 and servo.g == 1.0
 
 
 def test_implausible_periods_are_ignored_and_g_is_bounded() -> None:

@@ -208,6 +208,16 @@ def guard_factor(scaling: str, method: str, f_label_hz: float, dataset: Path) ->
     raise ValueError(f"guard scaling {scaling!r}: expected fixed, speed or slow")
 
 
+def guard_release_s(runtime: RuntimeConfig, method: str, f_label_hz: float, dataset: Path) -> float:
+    """The guard's release time constant (s) for ``method`` at the label f (Hz): the runtime's
+    for VFIL below the slowest demonstration of ``dataset``, where its motion runs slower than
+    any leader's did and stalls at the stroke's ends; 0 elsewhere and for CFIL. A probe kept it
+    there: at 2.5 x beyond the labels it cost successes within ±5 % (docs/runtime.md)."""
+    if method != "vfil" or not runtime.offset_guard or not runtime.guard_release_s:
+        return 0.0
+    return runtime.guard_release_s if f_label_hz < _demonstrated(dataset)[2] else 0.0
+
+
 def _policy(path: Path) -> tuple[StepPolicy | EnsemblePolicy, Checkpoint]:
     """The step policy of the checkpoint (or ensemble) at ``path`` and the checkpoint whose
     method and normalization it runs with (cached per process)."""
@@ -286,6 +296,11 @@ def make_leader(
         tempo_limit=sources.runtime.tempo_limit,
         tempo_first_gain=sources.runtime.tempo_first_gain or None,
         offset_limit_rad=offset_limit,
+        guard_release_s=(
+            0.0
+            if sources.dataset is None
+            else guard_release_s(sources.runtime, spec.method, spec.f_label_hz, sources.dataset)
+        ),
         velocity_reference=sources.runtime.velocity_reference,
         average_observations=norm.average_observations,
         label_range_hz=label_range,

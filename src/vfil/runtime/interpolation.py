@@ -41,7 +41,10 @@ kept within K × the largest leader–follower offset of the demonstrations of t
 measured θ, joint by joint (ω and τ stay the model's): a model that commands a pose inside the
 board, which no leader of the demonstrations did, presses the follower into it and stalls.
 ``guard_scaling`` ``slow`` (the default) shrinks VFIL's bound × f / f_slowest below the slowest
-demonstrated label, where its motion runs slower than any leader's did.
+demonstrated label, where its motion runs slower than any leader's did. ``guard_release_s`` T
+(VFIL below the slowest demonstrated label only; 0 = off) lets the bound of a joint held at it
+for most of the last T seconds give way: a stall, the command pushing on at the end of a stroke
+the follower has turned at.
 
 Both are on by default in an evaluation (K = 1, gain 0.5; chosen at the training labels,
 docs/runtime.md); :class:`~vfil.runtime.leaders.ModelLeader` alone has neither unless asked.
@@ -88,6 +91,9 @@ GUARD_SCALINGS: tuple[str, ...] = ("fixed", "speed", "slow")
 #: VFIL's bound shrinks with its commanded speed below the slowest demonstration
 #: (× min(1, f / f_slowest)); chosen by a probe far below the labels (docs/runtime.md).
 DEFAULT_GUARD_SCALING: GuardScaling = "slow"
+#: VFIL's guard release time constant (s; 0 = off), below the slowest demonstrated label; chosen
+#: by two probes far below and beyond the labels (docs/runtime.md, "The guard's release").
+DEFAULT_GUARD_RELEASE_S = 1.0
 
 
 @dataclass(frozen=True)
@@ -126,6 +132,11 @@ class RuntimeConfig:
     f / f_d faster than demonstration d): × max(1, f / f_fastest), f_fastest the fastest
     demonstration's label, so a command beyond the demonstrated speeds may lead its follower
     as far as a proportionally faster leader would."""
+    guard_release_s: float = DEFAULT_GUARD_RELEASE_S
+    """0: the guard's bound holds. T > 0 (s; VFIL below the slowest demonstrated label only,
+    :func:`vfil.eval.protocol.guard_release_s`): a joint whose command the guard held at the
+    bound for more than half of about the last T seconds gets a narrower bound, down to 10 %
+    (:func:`vfil.runtime.kernels.offset_guard_release`). No effect with the guard off."""
 
     def __post_init__(self) -> None:
         if self.interpolation not in INTERPOLATIONS:
@@ -202,6 +213,15 @@ class RuntimeConfig:
                 f"RuntimeConfig.offset_guard={self.offset_guard!r}: expected 0 (off) or a "
                 "factor > 0"
             )
+        if not (
+            _is_real(self.guard_release_s)
+            and self.guard_release_s >= 0
+            and math.isfinite(self.guard_release_s)
+        ):
+            raise ValueError(
+                f"RuntimeConfig.guard_release_s={self.guard_release_s!r}: expected 0 (off) or "
+                "a time constant > 0 (s)"
+            )
         if isinstance(self.lead, str):
             if self.lead != MEASURED:
                 raise ValueError(
@@ -234,6 +254,7 @@ class RuntimeConfig:
             "tempo_first_gain": self.tempo_first_gain,
             "offset_guard": self.offset_guard,
             "guard_scaling": self.guard_scaling,
+            "guard_release_s": self.guard_release_s,
         }
 
 

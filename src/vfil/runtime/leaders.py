@@ -43,7 +43,7 @@ from vfil.runtime.interpolation import (
     INTERPOLATIONS,
     VELOCITY_REFERENCES,
 )
-from vfil.runtime.kernels import offset_guard
+from vfil.runtime.kernels import offset_guard, offset_guard_release
 from vfil.runtime.model_process import ModelProcess, ModelProcessError
 from vfil.runtime.scheduler import ModelStepScheduler
 from vfil.runtime.tempo import (
@@ -160,6 +160,11 @@ class ModelLeader:
     """None: the command is the model's. A (7,) bound (rad): the commanded θ is kept within it
     of the follower's measured θ, joint by joint (the leader–follower offsets the
     demonstrations had, scaled; :func:`vfil.eval.protocol.demonstrated_offset_rad`)."""
+    guard_release_s: float = 0.0
+    """0: the bound holds. T > 0 (s): a joint whose command the guard has held at the bound for
+    more than half of about the last T seconds gets a narrower bound, down to 10 % when always
+    held (:func:`vfil.runtime.kernels.offset_guard_release`): a stall, the command pushing on
+    against a follower that has turned, gives way. Needs ``offset_limit_rad``."""
     model_step_control_steps: list[int] = field(default_factory=list, init=False)
     late_model_steps: int = field(default=0, init=False)
     deferred_model_steps: int = field(default=0, init=False)
@@ -236,6 +241,16 @@ class ModelLeader:
                     "bounds > 0 (rad)"
                 )
             self._offset_limit = limit
+        if not (self.guard_release_s >= 0 and math.isfinite(self.guard_release_s)):
+            raise ValueError(
+                f"guard_release_s={self.guard_release_s!r}: expected 0 (off) or a time > 0 (s)"
+            )
+        if self.guard_release_s and self._offset_limit is None:
+            raise ValueError("guard_release_s: the release acts on the offset guard's bound")
+        self._release_rate = (
+            self.control_period_s / self.guard_release_s if self.guard_release_s else 0.0
+        )
+        self._held = np.zeros(N_JOINTS)  # each joint's leaky average of "held at the bound"
         self.guarded_steps = 0
         self._input = np.empty(INPUT_SIZE)
         self._executor: ThreadPoolExecutor | None = None
@@ -300,6 +315,7 @@ class ModelLeader:
         self.late_model_steps = 0
         self.deferred_model_steps = 0
         self.guarded_steps = 0
+        self._held[:] = 0.0
         self._pending = None
         self._current = _hold(follower)
         self._last_output = None
@@ -505,7 +521,13 @@ class ModelLeader:
         if limit is None:
             return command
         theta = self._guarded_theta
-        if offset_guard(command.theta, follower.theta, limit, theta):
+        if self._release_rate:
+            held = offset_guard_release(
+                command.theta, follower.theta, limit, self._held, self._release_rate, theta
+            )
+        else:
+            held = offset_guard(command.theta, follower.theta, limit, theta)
+        if held:
             self.guarded_steps += 1
         if command is self._command:  # ramp, predictive: ω and τ are views of the buffer
             return self._guarded

@@ -70,6 +70,8 @@ class TempoServo:
     """Periods accepted (each moved g)."""
     ignored: int = field(default=0, init=False)
     """Periods measured but outside the plausible band."""
+    turns: int = field(default=0, init=False)
+    """Turning points found (every firing of the trigger, the first of each kind too)."""
 
     def __post_init__(self) -> None:
         for name in ("f_label_hz", "control_period_s", "hysteresis_rad"):
@@ -98,6 +100,7 @@ class TempoServo:
         self.g = 1.0
         self.periods = 0
         self.ignored = 0
+        self.turns = 0
         self._log_g = 0.0
         self._log_sum = 0.0
         self._direction = 0  # +1 rising (tracking a max), -1 falling (tracking a min), 0 unknown
@@ -137,6 +140,7 @@ class TempoServo:
                 self._high = angle_rad
 
     def _turn(self, step: int, is_max: bool) -> None:
+        self.turns += 1
         previous = self._last[is_max]
         self._last[is_max] = step
         if previous < 0:

@@ -533,24 +533,30 @@ class TraceRecorder:
         steps_run: int | None = None,
         supervisor_events: list[tuple[int, int, int]] | np.ndarray | None = None,
     ) -> TrialTrace:
-        """The recorded trace, with the control steps at which the model stepped; the replay
-        states are kept for the ``steps_run`` periods that ran (all by default);
-        ``supervisor_events`` as :attr:`TrialTrace.supervisor_events` (none by default)."""
+        """The recorded trace, with the control steps at which the model stepped;
+        ``supervisor_events`` as :attr:`TrialTrace.supervisor_events` (none by default). A run
+        that stopped early (a supervisor stop, a model fault) gives the trace of the
+        ``steps_run`` periods that ran (all by default), its duration theirs: the rest was never
+        recorded."""
         steps_run = self.n_steps if steps_run is None else steps_run
         period = self._period
         scene = self._sim.config.scene
+        n, m = self.n_steps, self._m
+        if steps_run < n:  # the samples recorded: control steps < steps_run
+            n, m = steps_run, min(m, -(-steps_run // self._every))
+            duration_s = min(duration_s, steps_run * period)
         return TrialTrace(
-            time_s=(np.arange(self._m) * self._every + 1) * period,
-            hand_position_m=self.hand,
-            handle_top_m=self.handle,
-            gripper_rad=self.gripper,
-            contact=self.contact,
+            time_s=(np.arange(m) * self._every + 1) * period,
+            hand_position_m=self.hand[:m],
+            handle_top_m=self.handle[:m],
+            gripper_rad=self.gripper[:m],
+            contact=self.contact[:n],
             control_rate_hz=1.0 / period,
             model_step_times_s=np.asarray(model_step_control_steps, dtype=float) * period,
-            normal_force_n=self.force,
-            felt_gap_m=self.gap,
-            tilt_rad=self.tilt,
-            palm_on_handle_m=self.palm,
+            normal_force_n=self.force[:n],
+            felt_gap_m=self.gap[:n],
+            tilt_rad=self.tilt[:m],
+            palm_on_handle_m=self.palm[:m],
             handle_half_size_m=(
                 scene.eraser_handle_size_m[0] / 2,
                 scene.eraser_handle_size_m[1] / 2,
