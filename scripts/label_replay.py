@@ -58,6 +58,13 @@ def main() -> None:
         == (spec.method, round(spec.height_m * 100, 6), spec.f_label_hz, spec.trial)
     )
     print(f"{name}: recorded {record['achieved_frequency_hz']} Hz, {record['reason']}")
+    absent = sorted({f.name for f in dataclasses.fields(RuntimeConfig)} - set(src["runtime"]))
+    if absent:  # an evaluation from before these settings existed: today's defaults stand in
+        defaults = RuntimeConfig()
+        print(
+            "  not in settings.json, today's defaults used (--set to change): "
+            + ", ".join(f"{k}={getattr(defaults, k)!r}" for k in absent)
+        )
     config = TrialConfig()
     changed = dataclasses.replace(sources, runtime=dataclasses.replace(sources.runtime, **changes))
     runs = [(None, sources)] + [(float(v), changed) for v in args[2:]]
