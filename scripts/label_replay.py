@@ -11,7 +11,8 @@ Prints per run: the achieved frequency, the reason, the follower's peak servo to
 fraction of its limit and the spread (std, rad) of commanded and measured angles of j1 and j6
 over the second half of the trial; with the offset guard on, the longest half stroke of the base
 yaw (or the stretch after its last turning point) and how much of it the guard held the base
-yaw's command at its bound: a stall. The first run must reproduce the record in results.json.
+yaw's command at its full bound: a stall. The first run must reproduce the record in
+results.json: settings newer than the evaluation are taken as it ran without them (BEFORE).
 """
 
 import dataclasses
@@ -25,6 +26,9 @@ from vfil.eval.protocol import EvaluationPlan, Sources, make_leader
 from vfil.eval.trial import TrialConfig, run_trial
 from vfil.runtime.interpolation import RuntimeConfig
 from vfil.runtime.tempo import TempoServo
+
+BEFORE = {"guard_scaling": "fixed", "guard_release_s": 0.0}
+"""Runtime settings newer than some evaluations, as those evaluations ran without them."""
 
 
 def main() -> None:
@@ -48,7 +52,7 @@ def main() -> None:
         vfil_checkpoint=Path(src["vfil_checkpoint"]) if src.get("vfil_checkpoint") else None,
         cfil_checkpoint=Path(src["cfil_checkpoint"]) if src.get("cfil_checkpoint") else None,
         dataset=Path(src["dataset"]),
-        runtime=RuntimeConfig(**{k: v for k, v in src["runtime"].items() if k != "label_input"}),
+        runtime=RuntimeConfig(**{**BEFORE, **src["runtime"]}),
         leads_s=tuple(tuple(x) for x in src["leads_s"]),
     )
     record = next(
@@ -58,12 +62,11 @@ def main() -> None:
         == (spec.method, round(spec.height_m * 100, 6), spec.f_label_hz, spec.trial)
     )
     print(f"{name}: recorded {record['achieved_frequency_hz']} Hz, {record['reason']}")
-    absent = sorted({f.name for f in dataclasses.fields(RuntimeConfig)} - set(src["runtime"]))
-    if absent:  # an evaluation from before these settings existed: today's defaults stand in
-        defaults = RuntimeConfig()
+    absent = sorted(set(BEFORE) - set(src["runtime"]))
+    if absent:  # an evaluation from before these settings existed: they ran as they were then
         print(
-            "  not in settings.json, today's defaults used (--set to change): "
-            + ", ".join(f"{k}={getattr(defaults, k)!r}" for k in absent)
+            "  not in settings.json, taken as before they existed: "
+            + ", ".join(f"{k}={BEFORE[k]!r}" for k in absent)
         )
     config = TrialConfig()
     changed = dataclasses.replace(sources, runtime=dataclasses.replace(sources.runtime, **changes))
@@ -89,17 +92,24 @@ def main() -> None:
         bound = getattr(leader, "offset_limit_rad", None)
         if bound is not None:
             ts = config.rig.sim.control_period_s
-            print("    " + _longest_half_stroke(cmd, theta, tau, bound, ts, spec.f_label_hz))
+            band = run_sources.runtime.tempo_hysteresis_rad
+            print("    " + _longest_half_stroke(cmd, theta, tau, bound, ts, spec.f_label_hz, band))
 
 
 def _longest_half_stroke(
-    cmd: np.ndarray, theta: np.ndarray, tau: np.ndarray, bound: np.ndarray, ts: float, f: float
+    cmd: np.ndarray,
+    theta: np.ndarray,
+    tau: np.ndarray,
+    bound: np.ndarray,
+    ts: float,
+    f: float,
+    band: float,
 ) -> str:
     """The longest time between two turning points of the base yaw (the tempo servo's Schmitt
-    trigger, band 0.1 rad), or from the last one to the trial's end, and what the guard did in
-    it: a stall shows the command held at the bound one way while the follower's torque pushes
-    the other."""
-    servo = TempoServo(f, 0.5, ts)
+    trigger, band ``band`` rad), or from the last one to the trial's end, and what the guard did
+    in it: a stall shows the command held at the full bound one way while the follower's torque
+    pushes the other (with the release on, the narrowed bound holds it inside the full one)."""
+    servo = TempoServo(f, 0.5, ts, hysteresis_rad=band)
     turns = []
     for k, angle in enumerate(theta[:, 0]):
         before = servo.turns
@@ -116,7 +126,8 @@ def _longest_half_stroke(
     return (
         f"longest half stroke {a * ts:.2f}-{b * ts:.2f} s{' (the end)' if b == len(theta) else ''}"
         f" ({(b - a) * ts * 2 * f:.1f} x 1/(2f)): "
-        f"base yaw's command at the guard's bound in {100 * held.mean():.0f} % of it, mean offset "
+        f"base yaw's command at the guard's full bound in {100 * held.mean():.0f} % of it, mean "
+        "offset "
         f"{offset.mean():+.4f} rad, mean applied torque {tau[a:b, 0].mean():+.3f} N·m"
     )
 

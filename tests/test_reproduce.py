@@ -345,3 +345,21 @@ def test_an_ensemble_of_trained_runs_evaluates_as_one_policy(smoke_run, tmp_path
         == 2
     )
     assert "method" in capsys.readouterr().err and not (tmp_path / "x").exists()
+
+
+def test_the_reports_runtime_line_names_the_guard_release_with_any_scaling(tmp_path):
+    import json
+
+    from vfil.reproduce import _runtime_line
+    from vfil.runtime.interpolation import RuntimeConfig
+
+    settings = tmp_path / "settings.json"
+    for scaling in ("fixed", "speed", "slow"):
+        for release in (0.0, 1.0):
+            runtime = RuntimeConfig(lead=0.0, guard_scaling=scaling, guard_release_s=release)
+            settings.write_text(json.dumps({"sources": {"runtime": runtime.to_dict()}}))
+            line = _runtime_line(settings)
+            named = "VFIL's released below the slowest demonstration where a joint was beyond"
+            assert (named in line) == bool(release)
+            assert ("most of the last 1 s" in line) == bool(release)
+            assert line.count("offset guard 1 x") == 1

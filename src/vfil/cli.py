@@ -814,10 +814,10 @@ def _add_runtime_options(parser: argparse.ArgumentParser) -> None:
         type=float,
         default=DEFAULT_GUARD_RELEASE_S,
         metavar="S",
-        help="VFIL below the slowest demonstrated label only: a joint whose command the offset "
-        "guard held at its bound for more than half of about the last S seconds gets a narrower "
-        "bound, down to 10 %% when always held, so that a stall (the command pushing on at the "
-        "end of a stroke while the follower turns) gives way; default "
+        help="VFIL below the slowest label of --data only: a joint whose command was beyond the "
+        "offset guard's bound for more than half of about the last S seconds gets a narrower "
+        "bound, down to 10 %% when always, so that a stall (the command pushing on at the end "
+        "of a stroke while the follower turns) gives way; default "
         f"{DEFAULT_GUARD_RELEASE_S:g} (0: off; docs/runtime.md)",
     )
 

@@ -548,7 +548,8 @@ def _runtime_line(settings: Path) -> str:
     }.get(runtime.get("guard_scaling"), "")
     release = runtime.get("guard_release_s")
     released = (
-        f", below it released over {release:g} s where a joint is held at its bound"
+        f", VFIL's released below the slowest demonstration where a joint was beyond it for "
+        f"most of the last {release:g} s"
         if release
         else ""
     )

@@ -102,6 +102,18 @@ def test_a_safety_stop_ends_the_session_and_keeps_its_trials(arms_demos, tmp_pat
     assert "SafetyStop" in saved[1]["failure"] and "above the 70 °C limit" in saved[1]["failure"]
     with pytest.raises(ValueError, match="pass --resume"):
         evaluate_on_arms(out, *_follower()[:1], plan, sources, SESSION, log=print)
+    other = Sources(dataset=arms_demos, runtime=RuntimeConfig(lead=0.0, tempo_limit=1.5))
+    with pytest.raises(ValueError, match=r"runtime of the session it continues .*tempo_limit"):
+        evaluate_on_arms(out, *_follower()[:1], plan, other, SESSION, resume=True, log=print)
+    # A session from before the release existed ran without it: resuming it with it is refused.
+    settings_path = out / "settings.json"
+    recorded = settings_path.read_text()
+    older = json.loads(recorded)
+    del older["runtime"]["guard_release_s"]
+    settings_path.write_text(json.dumps(older))
+    with pytest.raises(ValueError, match="differs in guard_release_s"):
+        evaluate_on_arms(out, *_follower()[:1], plan, sources, SESSION, resume=True, log=print)
+    settings_path.write_text(recorded)
     # resume: the first trial (finished) is kept, the stopped one is kept too (it is a result)
     pair, _ = _follower()
     with pair:

@@ -140,3 +140,21 @@ def test_the_guard_release_reaches_vfil_below_the_slowest_label_alone(runs) -> N
     for bad in (-1.0, float("nan"), float("inf"), True):
         with pytest.raises(ValueError, match="guard_release_s"):
             RuntimeConfig(guard_release_s=bad)
+
+
+def test_at_and_above_the_slowest_label_the_release_changes_no_command(runs) -> None:
+    """The same commands, bit for bit, with and without the release at 0.4 and 1.4 Hz; below
+    the slowest label (0.2 Hz) a follower that lags the command gets a narrower bound."""
+    from vfil.control.joint import JointState
+
+    def commands(runtime: RuntimeConfig, f: float) -> np.ndarray:
+        leader = _leader(runs, "vfil", runtime, f_label_hz=f)
+        still = JointState(np.zeros(7), np.zeros(7), np.zeros(7))  # a follower that never moves
+        leader.start(still)
+        return np.array([leader.command(k, still).theta.copy() for k in range(3000)])
+
+    on, off = RuntimeConfig(lead=0.0), RuntimeConfig(lead=0.0, guard_release_s=0.0)
+    for f in (0.4, 1.4):
+        np.testing.assert_array_equal(commands(on, f), commands(off, f))
+    released, held = commands(on, 0.2), commands(off, 0.2)
+    assert (np.abs(released[-1]) < np.abs(held[-1])).any()

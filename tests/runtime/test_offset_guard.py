@@ -122,7 +122,7 @@ def test_the_release_narrows_the_bound_of_a_joint_held_at_it_and_resets_each_tri
 
 
 def test_a_bad_release_is_refused() -> None:
-    for bad in (-0.1, float("nan")):
+    for bad in (-0.1, float("nan"), float("inf"), 0.001, True):  # 0.001 s: under one period
         with pytest.raises(ValueError, match="guard_release_s"):
             ModelLeader(
                 Pushing(), "vfil", 0.6, offset_limit_rad=np.full(7, 0.01), guard_release_s=bad

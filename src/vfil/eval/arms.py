@@ -244,9 +244,18 @@ def evaluate_on_arms(
     done: dict[str, ArmsTrialResult] = {}
     known_leads: dict[str, float] = {}
     if resume and path.is_file():
-        earlier = json.loads((out / "settings.json").read_text()).get("plan")
-        if earlier != json.loads(json.dumps(asdict(plan))):
+        recorded = json.loads((out / "settings.json").read_text())
+        if recorded.get("plan") != json.loads(json.dumps(asdict(plan))):
             raise ValueError(f"{out}: --resume needs the plan of the session it continues")
+        # A setting the session's runtime did not have yet ran as it was then: the release off.
+        runtime = {"guard_release_s": 0.0, **recorded.get("runtime", {})}
+        now = json.loads(json.dumps(asdict(sources.runtime)))
+        if runtime != now:
+            differ = sorted(k for k in set(runtime) | set(now) if runtime.get(k) != now.get(k))
+            raise ValueError(
+                f"{out}: --resume needs the runtime of the session it continues (it differs in "
+                f"{', '.join(differ)}); give the same options, or another --out"
+            )
         payload = json.loads(path.read_text())
         for record in payload["trials"]:
             result = ArmsTrialResult(**record)

@@ -210,9 +210,10 @@ def guard_factor(scaling: str, method: str, f_label_hz: float, dataset: Path) ->
 
 def guard_release_s(runtime: RuntimeConfig, method: str, f_label_hz: float, dataset: Path) -> float:
     """The guard's release time constant (s) for ``method`` at the label f (Hz): the runtime's
-    for VFIL below the slowest demonstration of ``dataset``, where its motion runs slower than
-    any leader's did and stalls at the stroke's ends; 0 elsewhere and for CFIL. A probe kept it
-    there: at 2.5 x beyond the labels it cost successes within ±5 % (docs/runtime.md)."""
+    for VFIL below the slowest demonstration of ``dataset`` (the evaluation's ``--data``, as for
+    the slow guard), where its motion runs slower than any leader's did and stalls at the
+    stroke's ends; 0 elsewhere, for CFIL and with the guard off. A probe kept it there: at
+    2.5 x beyond the labels it cost successes within ±5 % (docs/runtime.md)."""
     if method != "vfil" or not runtime.offset_guard or not runtime.guard_release_s:
         return 0.0
     return runtime.guard_release_s if f_label_hz < _demonstrated(dataset)[2] else 0.0

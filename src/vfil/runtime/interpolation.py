@@ -42,9 +42,9 @@ measured θ, joint by joint (ω and τ stay the model's): a model that commands 
 board, which no leader of the demonstrations did, presses the follower into it and stalls.
 ``guard_scaling`` ``slow`` (the default) shrinks VFIL's bound × f / f_slowest below the slowest
 demonstrated label, where its motion runs slower than any leader's did. ``guard_release_s`` T
-(VFIL below the slowest demonstrated label only; 0 = off) lets the bound of a joint held at it
-for most of the last T seconds give way: a stall, the command pushing on at the end of a stroke
-the follower has turned at.
+(VFIL below the slowest demonstrated label only; 0 = off) lets the bound of a joint commanded
+beyond it for most of the last T seconds give way: a stall, the command pushing on at the end
+of a stroke the follower has turned at.
 
 Both are on by default in an evaluation (K = 1, gain 0.5; chosen at the training labels,
 docs/runtime.md); :class:`~vfil.runtime.leaders.ModelLeader` alone has neither unless asked.
@@ -134,9 +134,9 @@ class RuntimeConfig:
     as far as a proportionally faster leader would."""
     guard_release_s: float = DEFAULT_GUARD_RELEASE_S
     """0: the guard's bound holds. T > 0 (s; VFIL below the slowest demonstrated label only,
-    :func:`vfil.eval.protocol.guard_release_s`): a joint whose command the guard held at the
-    bound for more than half of about the last T seconds gets a narrower bound, down to 10 %
-    (:func:`vfil.runtime.kernels.offset_guard_release`). No effect with the guard off."""
+    :func:`vfil.eval.protocol.guard_release_s`): a joint whose command was beyond the guard's
+    full bound for more than half of about the last T seconds gets a narrower bound, down to
+    10 % (:func:`vfil.runtime.kernels.offset_guard_release`). No effect with the guard off."""
 
     def __post_init__(self) -> None:
         if self.interpolation not in INTERPOLATIONS:

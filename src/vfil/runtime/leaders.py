@@ -161,10 +161,10 @@ class ModelLeader:
     of the follower's measured θ, joint by joint (the leader–follower offsets the
     demonstrations had, scaled; :func:`vfil.eval.protocol.demonstrated_offset_rad`)."""
     guard_release_s: float = 0.0
-    """0: the bound holds. T > 0 (s): a joint whose command the guard has held at the bound for
-    more than half of about the last T seconds gets a narrower bound, down to 10 % when always
-    held (:func:`vfil.runtime.kernels.offset_guard_release`): a stall, the command pushing on
-    against a follower that has turned, gives way. Needs ``offset_limit_rad``."""
+    """0: the bound holds. T >= one control period (s): a joint whose command was beyond its
+    full bound for more than half of about the last T seconds gets a narrower bound, down to
+    10 % when always (:func:`vfil.runtime.kernels.offset_guard_release`): a stall, the command
+    pushing on against a follower that has turned, gives way. Needs ``offset_limit_rad``."""
     model_step_control_steps: list[int] = field(default_factory=list, init=False)
     late_model_steps: int = field(default=0, init=False)
     deferred_model_steps: int = field(default=0, init=False)
@@ -241,9 +241,13 @@ class ModelLeader:
                     "bounds > 0 (rad)"
                 )
             self._offset_limit = limit
-        if not (self.guard_release_s >= 0 and math.isfinite(self.guard_release_s)):
+        release = self.guard_release_s
+        if isinstance(release, bool) or not (
+            release == 0 or (release >= self.control_period_s and math.isfinite(release))
+        ):
             raise ValueError(
-                f"guard_release_s={self.guard_release_s!r}: expected 0 (off) or a time > 0 (s)"
+                f"guard_release_s={release!r}: expected 0 (off) or a time constant of at least "
+                f"one control period ({self.control_period_s:g} s)"
             )
         if self.guard_release_s and self._offset_limit is None:
             raise ValueError("guard_release_s: the release acts on the offset guard's bound")

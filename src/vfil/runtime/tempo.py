@@ -71,7 +71,8 @@ class TempoServo:
     ignored: int = field(default=0, init=False)
     """Periods measured but outside the plausible band."""
     turns: int = field(default=0, init=False)
-    """Turning points found (every firing of the trigger, the first of each kind too)."""
+    """Turning points found: every firing of the trigger once the direction is known, the first
+    of each kind too (which starts no period)."""
 
     def __post_init__(self) -> None:
         for name in ("f_label_hz", "control_period_s", "hysteresis_rad"):
