@@ -62,6 +62,7 @@ CASES = [
     ("evaluate", "offset_guard", float, RUNTIME.offset_guard),
     ("evaluate", "guard_scaling", str, RUNTIME.guard_scaling),
     ("evaluate", "guard_release", float, RUNTIME.guard_release_s),
+    ("evaluate", "guard_release_scope", str, RUNTIME.guard_release_scope),
     ("sweep", "seed", int, EVALUATION.seed),
     ("select", "trials", int, SELECTION.trials),
     ("select", "probe_seed", int, SELECTION.probe_seed),

@@ -363,3 +363,7 @@ def test_the_reports_runtime_line_names_the_guard_release_with_any_scaling(tmp_p
             assert (named in line) == bool(release)
             assert ("most of the last 1 s" in line) == bool(release)
             assert line.count("offset guard 1 x") == 1
+            assert "until the stroke starts" not in line
+    approach = RuntimeConfig(lead=0.0, guard_release_scope="approach")
+    settings.write_text(json.dumps({"sources": {"runtime": approach.to_dict()}}))
+    assert "(and above it until the stroke starts) where a joint" in _runtime_line(settings)

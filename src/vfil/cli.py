@@ -683,12 +683,14 @@ def _add_runtime_options(parser: argparse.ArgumentParser) -> None:
     servo's and the offset guard's options: how the runtime delivers the model."""
     from vfil.runtime.interpolation import (
         DEFAULT_GUARD_RELEASE_S,
+        DEFAULT_GUARD_RELEASE_SCOPE,
         DEFAULT_GUARD_SCALING,
         DEFAULT_INTERPOLATION,
         DEFAULT_LABEL_INPUT,
         DEFAULT_OFFSET_GUARD,
         DEFAULT_TEMPO_GAIN,
         DEFAULT_VELOCITY_REFERENCE,
+        GUARD_RELEASE_SCOPES,
         GUARD_SCALINGS,
         INTERPOLATIONS,
         LABEL_INPUTS,
@@ -820,6 +822,14 @@ def _add_runtime_options(parser: argparse.ArgumentParser) -> None:
         "of a stroke while the follower turns) gives way; default "
         f"{DEFAULT_GUARD_RELEASE_S:g} (0: off; docs/runtime.md)",
     )
+    parser.add_argument(
+        "--guard-release-scope",
+        default=DEFAULT_GUARD_RELEASE_SCOPE,
+        choices=GUARD_RELEASE_SCOPES,
+        help="slow: the release below the slowest label only; approach: at every other label "
+        "too, until the stroke starts (VFIL's tempo servo's first turning point); default "
+        f"{DEFAULT_GUARD_RELEASE_SCOPE}",
+    )
 
 
 def _runtime_from_args(args: argparse.Namespace):  # -> RuntimeConfig
@@ -840,6 +850,7 @@ def _runtime_from_args(args: argparse.Namespace):  # -> RuntimeConfig
         offset_guard=args.offset_guard,
         guard_scaling=args.guard_scaling,
         guard_release_s=args.guard_release,
+        guard_release_scope=args.guard_release_scope,
     )
 
 

@@ -547,9 +547,11 @@ def _runtime_line(settings: Path) -> str:
         "slow": ", VFIL's scaled by its speed below the slowest demonstration",
     }.get(runtime.get("guard_scaling"), "")
     release = runtime.get("guard_release_s")
+    approach = runtime.get("guard_release_scope") == "approach"
     released = (
-        f", VFIL's released below the slowest demonstration where a joint was beyond it for "
-        f"most of the last {release:g} s"
+        ", VFIL's released below the slowest demonstration"
+        + (" (and above it until the stroke starts)" if approach else "")
+        + f" where a joint was beyond it for most of the last {release:g} s"
         if release
         else ""
     )

@@ -158,3 +158,23 @@ def test_at_and_above_the_slowest_label_the_release_changes_no_command(runs) -> 
         np.testing.assert_array_equal(commands(on, f), commands(off, f))
     released, held = commands(on, 0.2), commands(off, 0.2)
     assert (np.abs(released[-1]) < np.abs(held[-1])).any()
+
+
+def test_the_approach_scope_releases_vfil_above_the_slowest_label_until_the_stroke(runs) -> None:
+    from vfil.eval.protocol import guard_release
+
+    data = runs[0]  # labels 0.4-0.8 Hz
+    approach = RuntimeConfig(lead=0.0, guard_release_scope="approach")
+    assert RuntimeConfig().guard_release_scope == "slow"
+    assert guard_release(approach, "vfil", 0.2, data) == (1.0, False)  # below: throughout
+    assert guard_release(approach, "vfil", 0.6, data) == (1.0, True)
+    assert guard_release(approach, "vfil", 1.4, data) == (1.0, True)
+    assert guard_release(approach, "cfil", 1.4, data) == (0.0, False)
+    assert guard_release(RuntimeConfig(lead=0.0), "vfil", 1.4, data) == (0.0, False)
+    no_servo = RuntimeConfig(lead=0.0, guard_release_scope="approach", tempo_gain=0.0)
+    assert guard_release(no_servo, "vfil", 1.4, data) == (0.0, False)
+    leader = _leader(runs, "vfil", approach, f_label_hz=1.4)
+    assert leader.guard_release_s == 1.0 and leader.release_until_stroke
+    assert approach.to_dict()["guard_release_scope"] == "approach"
+    with pytest.raises(ValueError, match="guard_release_scope"):
+        RuntimeConfig(guard_release_scope="always")

@@ -146,3 +146,35 @@ def test_the_compiled_release_gives_the_numpy_bits() -> None:
         np.testing.assert_array_equal(a, b)
         np.testing.assert_array_equal(held_a, held_b)
     assert held_a.min() > 0 and held_a.max() < 1
+
+
+def test_a_release_until_the_stroke_ends_at_the_tempo_servos_first_turning_point() -> None:
+    limit = np.full(7, 0.01)
+    leader = ModelLeader(
+        Pushing(), "vfil", 0.6, interpolation="hold", offset_limit_rad=limit,
+        guard_release_s=0.1, release_until_stroke=True, tempo_gain=0.5,
+    )  # fmt: skip
+    leader.start(still(0))
+    for k in range(1000):  # the approach: no stroke yet, the release narrows every bound
+        narrowed = leader.command(k, still(k)).theta - still(k).theta
+    np.testing.assert_allclose(narrowed, 0.1 * limit, rtol=1e-6)
+    k, yaw = 1000, 0.0
+    for step in [0.001] * 200 + [-0.001] * 200:  # the base yaw out 0.2 rad and back: it turns
+        yaw += step
+        follower = still(k)
+        follower.theta[0] = yaw
+        offset = leader.command(k, follower).theta - follower.theta
+        k += 1
+    assert leader._tempo.turns >= 1
+    np.testing.assert_allclose(offset[1:], limit[1:], rtol=1e-9)  # the full bound again
+    with pytest.raises(ValueError, match="release_until_stroke"):
+        ModelLeader(Pushing(), "vfil", 0.6, offset_limit_rad=limit, release_until_stroke=True)
+    with pytest.raises(ValueError, match="release_until_stroke"):
+        ModelLeader(
+            Pushing(),
+            "vfil",
+            0.6,
+            offset_limit_rad=limit,
+            guard_release_s=1.0,
+            release_until_stroke=True,
+        )  # fmt: skip  (no tempo servo)

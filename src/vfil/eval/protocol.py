@@ -208,15 +208,24 @@ def guard_factor(scaling: str, method: str, f_label_hz: float, dataset: Path) ->
     raise ValueError(f"guard scaling {scaling!r}: expected fixed, speed or slow")
 
 
-def guard_release_s(runtime: RuntimeConfig, method: str, f_label_hz: float, dataset: Path) -> float:
-    """The guard's release time constant (s) for ``method`` at the label f (Hz): the runtime's
-    for VFIL below the slowest demonstration of ``dataset`` (the evaluation's ``--data``, as for
-    the slow guard), where its motion runs slower than any leader's did and stalls at the
-    stroke's ends; 0 elsewhere, for CFIL and with the guard off. A probe kept it there: at
-    2.5 x beyond the labels it cost successes within ±5 % (docs/runtime.md)."""
+def guard_release(
+    runtime: RuntimeConfig, method: str, f_label_hz: float, dataset: Path
+) -> tuple[float, bool]:
+    """The guard's release for ``method`` at the label f (Hz): its time constant (s; 0 = none)
+    and whether it ends at the stroke's start. VFIL below the slowest demonstration of
+    ``dataset`` (the evaluation's ``--data``, as for the slow guard), where its motion runs
+    slower than any leader's did and stalls at the stroke's ends: throughout. Elsewhere, with
+    ``guard_release_scope`` ``approach``: until the tempo servo's first turning point; with
+    ``slow``, none. None for CFIL and with the guard off. A probe kept the release off the
+    strokes above the labels: at 2.5 x beyond them it cost successes within ±5 %
+    (docs/runtime.md)."""
     if method != "vfil" or not runtime.offset_guard or not runtime.guard_release_s:
-        return 0.0
-    return runtime.guard_release_s if f_label_hz < _demonstrated(dataset)[2] else 0.0
+        return 0.0, False
+    if f_label_hz < _demonstrated(dataset)[2]:
+        return runtime.guard_release_s, False
+    if runtime.guard_release_scope == "approach" and runtime.tempo_gain:
+        return runtime.guard_release_s, True
+    return 0.0, False
 
 
 def _policy(path: Path) -> tuple[StepPolicy | EnsemblePolicy, Checkpoint]:
@@ -275,6 +284,11 @@ def make_leader(
         offset_limit = offset_limit * guard_factor(
             sources.runtime.guard_scaling, spec.method, spec.f_label_hz, sources.dataset
         )
+    release_s, until_stroke = (
+        (0.0, False)
+        if sources.dataset is None
+        else guard_release(sources.runtime, spec.method, spec.f_label_hz, sources.dataset)
+    )
     label_range = None
     if sources.runtime.label_input == "clamped":
         labels = training_labels_hz(checkpoint)
@@ -297,11 +311,8 @@ def make_leader(
         tempo_limit=sources.runtime.tempo_limit,
         tempo_first_gain=sources.runtime.tempo_first_gain or None,
         offset_limit_rad=offset_limit,
-        guard_release_s=(
-            0.0
-            if sources.dataset is None
-            else guard_release_s(sources.runtime, spec.method, spec.f_label_hz, sources.dataset)
-        ),
+        guard_release_s=release_s,
+        release_until_stroke=until_stroke,
         velocity_reference=sources.runtime.velocity_reference,
         average_observations=norm.average_observations,
         label_range_hz=label_range,

@@ -94,6 +94,11 @@ DEFAULT_GUARD_SCALING: GuardScaling = "slow"
 #: VFIL's guard release time constant (s; 0 = off), below the slowest demonstrated label; chosen
 #: by two probes far below and beyond the labels (docs/runtime.md, "The guard's release").
 DEFAULT_GUARD_RELEASE_S = 1.0
+GuardReleaseScope = Literal["slow", "approach"]
+GUARD_RELEASE_SCOPES: tuple[str, ...] = ("slow", "approach")
+#: ``slow``: the release acts below the slowest demonstrated label only. ``approach``: there,
+#: and at every other label until the stroke starts (the tempo servo's first turning point).
+DEFAULT_GUARD_RELEASE_SCOPE: GuardReleaseScope = "slow"
 
 
 @dataclass(frozen=True)
@@ -137,6 +142,9 @@ class RuntimeConfig:
     :func:`vfil.eval.protocol.guard_release_s`): a joint whose command was beyond the guard's
     full bound for more than half of about the last T seconds gets a narrower bound, down to
     10 % (:func:`vfil.runtime.kernels.offset_guard_release`). No effect with the guard off."""
+    guard_release_scope: str = DEFAULT_GUARD_RELEASE_SCOPE
+    """``slow``: the release below the slowest demonstrated label only. ``approach``: at every
+    other label too, until the stroke starts (the tempo servo's first turning point)."""
 
     def __post_init__(self) -> None:
         if self.interpolation not in INTERPOLATIONS:
@@ -222,6 +230,11 @@ class RuntimeConfig:
                 f"RuntimeConfig.guard_release_s={self.guard_release_s!r}: expected 0 (off) or "
                 "a time constant > 0 (s)"
             )
+        if self.guard_release_scope not in GUARD_RELEASE_SCOPES:
+            raise ValueError(
+                f"RuntimeConfig.guard_release_scope={self.guard_release_scope!r}: expected one "
+                f"of {', '.join(GUARD_RELEASE_SCOPES)}"
+            )
         if isinstance(self.lead, str):
             if self.lead != MEASURED:
                 raise ValueError(
@@ -255,6 +268,7 @@ class RuntimeConfig:
             "offset_guard": self.offset_guard,
             "guard_scaling": self.guard_scaling,
             "guard_release_s": self.guard_release_s,
+            "guard_release_scope": self.guard_release_scope,
         }
 
 

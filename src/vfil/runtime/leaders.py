@@ -165,6 +165,10 @@ class ModelLeader:
     full bound for more than half of about the last T seconds gets a narrower bound, down to
     10 % when always (:func:`vfil.runtime.kernels.offset_guard_release`): a stall, the command
     pushing on against a follower that has turned, gives way. Needs ``offset_limit_rad``."""
+    release_until_stroke: bool = False
+    """With ``guard_release_s``: False releases throughout the trial; True only until the tempo
+    servo's first turning point (the approach and the grasp), then the bound holds. Needs the
+    tempo servo."""
     model_step_control_steps: list[int] = field(default_factory=list, init=False)
     late_model_steps: int = field(default=0, init=False)
     deferred_model_steps: int = field(default=0, init=False)
@@ -251,6 +255,11 @@ class ModelLeader:
             )
         if self.guard_release_s and self._offset_limit is None:
             raise ValueError("guard_release_s: the release acts on the offset guard's bound")
+        if self.release_until_stroke and (not self.guard_release_s or self._tempo is None):
+            raise ValueError(
+                "release_until_stroke: needs guard_release_s and the tempo servo, whose first "
+                "turning point ends the release"
+            )
         self._release_rate = (
             self.control_period_s / self.guard_release_s if self.guard_release_s else 0.0
         )
@@ -525,7 +534,7 @@ class ModelLeader:
         if limit is None:
             return command
         theta = self._guarded_theta
-        if self._release_rate:
+        if self._release_rate and (not self.release_until_stroke or not self._tempo.turns):
             held = offset_guard_release(
                 command.theta, follower.theta, limit, self._held, self._release_rate, theta
             )
