@@ -27,7 +27,7 @@ from vfil.eval.trial import TrialConfig, run_trial
 from vfil.runtime.interpolation import RuntimeConfig
 from vfil.runtime.tempo import TempoServo
 
-BEFORE = {"guard_scaling": "fixed", "guard_release_s": 0.0}
+BEFORE = {"guard_scaling": "fixed", "guard_release_s": 0.0, "guard_release_scope": "slow"}
 """Runtime settings newer than some evaluations, as those evaluations ran without them."""
 
 

@@ -248,7 +248,8 @@ def evaluate_on_arms(
         if recorded.get("plan") != json.loads(json.dumps(asdict(plan))):
             raise ValueError(f"{out}: --resume needs the plan of the session it continues")
         # A setting the session's runtime did not have yet ran as it was then: the release off.
-        runtime = {"guard_release_s": 0.0, **recorded.get("runtime", {})}
+        then = {"guard_release_s": 0.0, "guard_release_scope": "slow"}
+        runtime = {**then, **recorded.get("runtime", {})}
         now = json.loads(json.dumps(asdict(sources.runtime)))
         if runtime != now:
             differ = sorted(k for k in set(runtime) | set(now) if runtime.get(k) != now.get(k))

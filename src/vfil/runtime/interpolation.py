@@ -139,7 +139,7 @@ class RuntimeConfig:
     as far as a proportionally faster leader would."""
     guard_release_s: float = DEFAULT_GUARD_RELEASE_S
     """0: the guard's bound holds. T > 0 (s; VFIL below the slowest demonstrated label only,
-    :func:`vfil.eval.protocol.guard_release_s`): a joint whose command was beyond the guard's
+    :func:`vfil.eval.protocol.guard_release`): a joint whose command was beyond the guard's
     full bound for more than half of about the last T seconds gets a narrower bound, down to
     10 % (:func:`vfil.runtime.kernels.offset_guard_release`). No effect with the guard off."""
     guard_release_scope: str = DEFAULT_GUARD_RELEASE_SCOPE
