@@ -12,7 +12,8 @@ fraction of its limit and the spread (std, rad) of commanded and measured angles
 over the second half of the trial; with the offset guard on, the longest half stroke of the base
 yaw (or the stretch after its last turning point) and how much of it the guard held the base
 yaw's command at its full bound: a stall. The first run must reproduce the record in
-results.json: settings newer than the evaluation are taken as it ran without them (BEFORE).
+results.json: settings newer than the evaluation are taken as it ran without them
+(vfil.runtime.interpolation.RUNTIME_BEFORE_THE_SETTING).
 """
 
 import dataclasses
@@ -24,11 +25,8 @@ import numpy as np
 
 from vfil.eval.protocol import EvaluationPlan, Sources, make_leader
 from vfil.eval.trial import TrialConfig, run_trial
-from vfil.runtime.interpolation import RuntimeConfig
+from vfil.runtime.interpolation import RUNTIME_BEFORE_THE_SETTING, RuntimeConfig
 from vfil.runtime.tempo import TempoServo
-
-BEFORE = {"guard_scaling": "fixed", "guard_release_s": 0.0, "guard_release_scope": "slow"}
-"""Runtime settings newer than some evaluations, as those evaluations ran without them."""
 
 
 def main() -> None:
@@ -52,7 +50,7 @@ def main() -> None:
         vfil_checkpoint=Path(src["vfil_checkpoint"]) if src.get("vfil_checkpoint") else None,
         cfil_checkpoint=Path(src["cfil_checkpoint"]) if src.get("cfil_checkpoint") else None,
         dataset=Path(src["dataset"]),
-        runtime=RuntimeConfig(**{**BEFORE, **src["runtime"]}),
+        runtime=RuntimeConfig(**{**RUNTIME_BEFORE_THE_SETTING, **src["runtime"]}),
         leads_s=tuple(tuple(x) for x in src["leads_s"]),
     )
     record = next(
@@ -62,11 +60,11 @@ def main() -> None:
         == (spec.method, round(spec.height_m * 100, 6), spec.f_label_hz, spec.trial)
     )
     print(f"{name}: recorded {record['achieved_frequency_hz']} Hz, {record['reason']}")
-    absent = sorted(set(BEFORE) - set(src["runtime"]))
+    absent = sorted(set(RUNTIME_BEFORE_THE_SETTING) - set(src["runtime"]))
     if absent:  # an evaluation from before these settings existed: they ran as they were then
         print(
             "  not in settings.json, taken as before they existed: "
-            + ", ".join(f"{k}={BEFORE[k]!r}" for k in absent)
+            + ", ".join(f"{k}={RUNTIME_BEFORE_THE_SETTING[k]!r}" for k in absent)
         )
     config = TrialConfig()
     changed = dataclasses.replace(sources, runtime=dataclasses.replace(sources.runtime, **changes))

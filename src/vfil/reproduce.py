@@ -306,21 +306,7 @@ def reproduce(config: ReproduceConfig) -> Path:
         for method, checkpoint in chosen.items():
             members[method].append(checkpoint)
         t = time.perf_counter()
-        sources = Sources(
-            vfil_checkpoint=chosen["vfil"],
-            cfil_checkpoint=chosen["cfil"],
-            dataset=demos,
-            lag_cache=lag_cache,
-        )
-        results, _ = run_evaluation(
-            evaluation,
-            plan,
-            sources,
-            trial_config,
-            workers=config.workers,
-            show_progress=config.show_progress,
-            ahead=early,
-        )
+        results = _evaluate(evaluation, plan, chosen, demos, lag_cache, trial_config, config, early)
         by_seed[seed] = results
         stage = f"evaluate seed {seed}" if multi else "evaluate"
         rest = f" (the other {len(results) - len(early)} trials)" if early else ""
@@ -358,19 +344,37 @@ def evaluate_ensembles(
         for method, paths in members.items()
     }
     plan = replace(plan, methods=tuple(m for m in plan.methods if m in ensembles))
+    return _evaluate(
+        out / "eval" / "ensemble", plan, ensembles, demos, lag_cache, trial_config, config
+    )
+
+
+def _evaluate(
+    evaluation: Path,
+    plan: EvaluationPlan,
+    checkpoints: dict[str, Path],
+    demos: Path,
+    lag_cache: Path,
+    trial_config: TrialConfig,
+    config: ReproduceConfig,
+    ahead: dict[str, TrialResult] | None = None,
+) -> list[TrialResult]:
+    """Both methods' ``checkpoints`` (and playback, if planned) evaluated into ``evaluation``
+    on ``demos`` with the cached measured leads; ``ahead``: trials already run."""
     sources = Sources(
-        vfil_checkpoint=ensembles["vfil"],
-        cfil_checkpoint=ensembles["cfil"],
+        vfil_checkpoint=checkpoints["vfil"],
+        cfil_checkpoint=checkpoints["cfil"],
         dataset=demos,
         lag_cache=lag_cache,
     )
     results, _ = run_evaluation(
-        out / "eval" / "ensemble",
+        evaluation,
         plan,
         sources,
         trial_config,
         workers=config.workers,
         show_progress=config.show_progress,
+        ahead=ahead,
     )
     return results
 

@@ -41,6 +41,7 @@ from vfil.eval.trial import TrialSpec
 from vfil.rig import ControlConfig, Rig
 from vfil.robot.clock import Clock, WallClock
 from vfil.robot.interface import ArmPair
+from vfil.runtime.interpolation import RUNTIME_BEFORE_THE_SETTING
 from vfil.runtime.leaders import LeaderSource, PoseLeader
 from vfil.runtime.loop import AutonomousLoop, LoopStats
 from vfil.tasks.measures import stroke_amplitude, wiping_frequency
@@ -247,9 +248,8 @@ def evaluate_on_arms(
         recorded = json.loads((out / "settings.json").read_text())
         if recorded.get("plan") != json.loads(json.dumps(asdict(plan))):
             raise ValueError(f"{out}: --resume needs the plan of the session it continues")
-        # A setting the session's runtime did not have yet ran as it was then: the release off.
-        then = {"guard_release_s": 0.0, "guard_release_scope": "slow"}
-        runtime = {**then, **recorded.get("runtime", {})}
+        # A setting the session's runtime did not have yet ran as it was then.
+        runtime = {**RUNTIME_BEFORE_THE_SETTING, **recorded.get("runtime", {})}
         now = json.loads(json.dumps(asdict(sources.runtime)))
         if runtime != now:
             differ = sorted(k for k in set(runtime) | set(now) if runtime.get(k) != now.get(k))

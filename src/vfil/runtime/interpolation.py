@@ -99,6 +99,13 @@ GUARD_RELEASE_SCOPES: tuple[str, ...] = ("slow", "approach")
 #: ``slow``: the release acts below the slowest demonstrated label only. ``approach``: there,
 #: and at every other label until the stroke starts (the tempo servo's first turning point).
 DEFAULT_GUARD_RELEASE_SCOPE: GuardReleaseScope = "slow"
+#: Runtime settings newer than some recorded runs, as those runs ran before the settings existed
+#: (for reading or resuming an older ``settings.json``).
+RUNTIME_BEFORE_THE_SETTING: dict[str, object] = {
+    "guard_scaling": "fixed",
+    "guard_release_s": 0.0,
+    "guard_release_scope": "slow",
+}
 
 
 @dataclass(frozen=True)
@@ -147,30 +154,10 @@ class RuntimeConfig:
     other label too, until the stroke starts (the tempo servo's first turning point)."""
 
     def __post_init__(self) -> None:
-        if self.interpolation not in INTERPOLATIONS:
-            raise ValueError(
-                f"RuntimeConfig.interpolation={self.interpolation!r}: expected one of "
-                f"{', '.join(INTERPOLATIONS)}"
-            )
-        if self.velocity_reference not in VELOCITY_REFERENCES:
-            raise ValueError(
-                f"RuntimeConfig.velocity_reference={self.velocity_reference!r}: expected one of "
-                f"{', '.join(VELOCITY_REFERENCES)}"
-            )
-        if self.label_input not in LABEL_INPUTS:
-            raise ValueError(
-                f"RuntimeConfig.label_input={self.label_input!r}: expected one of "
-                f"{', '.join(LABEL_INPUTS)}"
-            )
-        if (
-            isinstance(self.adapt_lead, bool)
-            or not isinstance(self.adapt_lead, (int, float))
-            or not (self.adapt_lead >= 0 and math.isfinite(self.adapt_lead))
-        ):
-            raise ValueError(
-                f"RuntimeConfig.adapt_lead={self.adapt_lead!r}: expected 0 (off) or a number of "
-                "motion periods > 0"
-            )
+        self._check_choice("interpolation", INTERPOLATIONS)
+        self._check_choice("velocity_reference", VELOCITY_REFERENCES)
+        self._check_choice("label_input", LABEL_INPUTS)
+        self._check_off_or_positive("adapt_lead", "a number of motion periods > 0")
         if not (_is_real(self.tempo_gain) and (self.tempo_gain == 0 or 0 < self.tempo_gain <= 1)):
             raise ValueError(
                 f"RuntimeConfig.tempo_gain={self.tempo_gain!r}: expected 0 (off) or a gain in "
@@ -207,34 +194,10 @@ class RuntimeConfig:
                 f"RuntimeConfig.tempo_first_gain={self.tempo_first_gain!r}: expected 0 (the "
                 "servo's gain) or a gain in (0, 1]"
             )
-        if self.guard_scaling not in GUARD_SCALINGS:
-            raise ValueError(
-                f"RuntimeConfig.guard_scaling={self.guard_scaling!r}: expected one of "
-                f"{', '.join(GUARD_SCALINGS)}"
-            )
-        if not (
-            _is_real(self.offset_guard)
-            and self.offset_guard >= 0
-            and math.isfinite(self.offset_guard)
-        ):
-            raise ValueError(
-                f"RuntimeConfig.offset_guard={self.offset_guard!r}: expected 0 (off) or a "
-                "factor > 0"
-            )
-        if not (
-            _is_real(self.guard_release_s)
-            and self.guard_release_s >= 0
-            and math.isfinite(self.guard_release_s)
-        ):
-            raise ValueError(
-                f"RuntimeConfig.guard_release_s={self.guard_release_s!r}: expected 0 (off) or "
-                "a time constant > 0 (s)"
-            )
-        if self.guard_release_scope not in GUARD_RELEASE_SCOPES:
-            raise ValueError(
-                f"RuntimeConfig.guard_release_scope={self.guard_release_scope!r}: expected one "
-                f"of {', '.join(GUARD_RELEASE_SCOPES)}"
-            )
+        self._check_choice("guard_scaling", GUARD_SCALINGS)
+        self._check_off_or_positive("offset_guard", "a factor > 0")
+        self._check_off_or_positive("guard_release_s", "a time constant > 0 (s)")
+        self._check_choice("guard_release_scope", GUARD_RELEASE_SCOPES)
         if isinstance(self.lead, str):
             if self.lead != MEASURED:
                 raise ValueError(
@@ -246,6 +209,20 @@ class RuntimeConfig:
             raise ValueError(
                 f"RuntimeConfig.lead={self.lead!r}: expected {MEASURED!r} or a finite lead in s"
             )
+
+    def _check_choice(self, name: str, allowed: tuple[str, ...]) -> None:
+        """Refuses a field that is none of ``allowed``."""
+        value = getattr(self, name)
+        if value not in allowed:
+            raise ValueError(
+                f"RuntimeConfig.{name}={value!r}: expected one of {', '.join(allowed)}"
+            )
+
+    def _check_off_or_positive(self, name: str, positive: str) -> None:
+        """Refuses a field that is not 0 (off) or a finite real number > 0 (not a bool)."""
+        value = getattr(self, name)
+        if not (_is_real(value) and value >= 0 and math.isfinite(value)):
+            raise ValueError(f"RuntimeConfig.{name}={value!r}: expected 0 (off) or {positive}")
 
     @property
     def measured_lead(self) -> bool:
